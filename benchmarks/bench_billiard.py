@@ -9,36 +9,8 @@ The scripted player hits objects often, so its rate includes the cost of impact 
 from __future__ import annotations
 
 import argparse
-import time
 
-import numpy as np
-
-from noisy_agents.envs.physics import BilliardEnv
-from noisy_agents.envs.physics.scripted import ObjectVisitor
-
-
-def bench(policy_name: str, steps: int, seed: int) -> None:
-    env = BilliardEnv(max_episode_steps=500)
-    env.reset(seed=seed)
-    rng = np.random.default_rng(seed)
-    visitor = ObjectVisitor(env)
-    collisions = resets = 0
-    wall, cpu = time.perf_counter(), time.process_time()
-    for _ in range(steps):
-        action = visitor.act() if policy_name == "scripted" else int(rng.integers(9))
-        _, _, terminated, truncated, info = env.step(action)
-        visitor.observe(info)
-        collisions += info["collisions"]
-        if terminated or truncated:
-            env.reset()
-            visitor = ObjectVisitor(env)
-            resets += 1
-    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
-    env.close()
-    print(
-        f"{policy_name:9s} {steps} steps ({resets} resets, {collisions} collisions): "
-        f"{steps / wall:6.0f} steps/s wall, {steps / cpu:6.0f} steps/s CPU"
-    )
+from noisy_agents.bench import billiard_speed
 
 
 def main() -> None:
@@ -46,8 +18,13 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    for policy_name in ("random", "scripted"):
-        bench(policy_name, args.steps, args.seed)
+    for policy in ("random", "scripted"):
+        speed = billiard_speed(args.steps, policy, args.seed)
+        print(
+            f"{policy:9s} {args.steps} steps ({speed.resets} resets, {speed.collisions} "
+            f"collisions): {speed.steps_per_second:6.0f} steps/s wall, "
+            f"{speed.cpu_steps_per_second:6.0f} steps/s CPU"
+        )
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Agent steps/s of the hearing Atari envs (1 and 8 envs, sync and async) next to ale-py's own
+"""Agent steps/s of the hearing Atari envs (1 and 8 envs; sync, async, shards) next to ale-py's own
 ``frameskip=4`` env without sound, in one run.
 
     python benchmarks/bench_envs.py [--game Frostbite] [--seconds 8]
@@ -7,31 +7,21 @@
 from __future__ import annotations
 
 import argparse
-import time
 
 import gymnasium as gym
-import numpy as np
 from ale_py.env import AtariEnv
 from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv
 
-from noisy_agents.envs import make, resolve_env_name
-
-
-def steps_per_second(envs: gym.vector.VectorEnv, seconds: float) -> float:
-    envs.reset(seed=0)
-    rng = np.random.default_rng(0)
-    n_actions = envs.single_action_space.n
-    steps, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        envs.step(rng.integers(0, n_actions, size=envs.num_envs))
-        steps += envs.num_envs
-    rate = steps / (time.perf_counter() - start)
-    envs.close()
-    return rate
+from noisy_agents.bench import vector_env_steps_per_second
+from noisy_agents.envs import available_cores, make, resolve_env_name
+from noisy_agents.envs.sharded import ShardedVectorEnv
 
 
 def ale_frameskip4(rom_id: str, num_envs: int, vectorization: str) -> gym.vector.VectorEnv:
     factories = [lambda: AtariEnv(game=rom_id, frameskip=4, obs_type="grayscale")] * num_envs
+    if vectorization == "shards":
+        shards = min(available_cores(), num_envs)
+        return ShardedVectorEnv(factories, shards, autoreset_mode=AutoresetMode.SAME_STEP)
     cls = AsyncVectorEnv if vectorization == "async" else SyncVectorEnv
     return cls(factories, autoreset_mode=AutoresetMode.SAME_STEP)
 
@@ -47,9 +37,13 @@ def main() -> None:
         f"{'envs':>4} {'mode':>5} {'ale-py fs=4, no sound':>22} "
         f"{'noisy-agents + sound':>21} {'ratio':>6}"
     )
-    for num_envs, mode in [(1, "sync"), (8, "sync"), (8, "async")]:
-        reference = steps_per_second(ale_frameskip4(rom_id, num_envs, mode), args.seconds)
-        ours = steps_per_second(make(args.game, num_envs, vectorization=mode), args.seconds)
+    for num_envs, mode in [(1, "sync"), (8, "sync"), (8, "async"), (8, "shards")]:
+        reference = vector_env_steps_per_second(
+            ale_frameskip4(rom_id, num_envs, mode), args.seconds
+        )
+        ours = vector_env_steps_per_second(
+            make(args.game, num_envs, vectorization=mode), args.seconds
+        )
         print(
             f"{num_envs:>4} {mode:>5} {reference:>22,.0f} {ours:>21,.0f} {ours / reference:>6.2f}"
         )

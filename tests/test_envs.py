@@ -9,6 +9,7 @@ from ale_py.env import AtariEnv
 
 from noisy_agents.envs import PAPER_GAMES, make, make_single_env, resolve_env_name
 from noisy_agents.envs.atari import ATARI_SAMPLE_RATE, SAMPLES_PER_FRAME
+from noisy_agents.envs.sharded import ShardedVectorEnv
 from noisy_agents.errors import UserError
 
 
@@ -136,6 +137,59 @@ def test_async_vectorisation_matches_sync():
     np.testing.assert_array_equal(np.stack(outputs["sync"]), np.stack(outputs["async"]))
 
 
+def assert_same_infos(expected: dict, actual: dict) -> None:
+    assert sorted(expected) == sorted(actual)
+    for key, value in expected.items():
+        if isinstance(value, dict):
+            assert_same_infos(value, actual[key])
+        elif key == "final_obs":
+            for index in np.flatnonzero(expected["_final_obs"]):
+                for part in ("image", "sound"):
+                    np.testing.assert_array_equal(value[index][part], actual[key][index][part])
+        elif key != "t":  # episode wall-clock time
+            np.testing.assert_array_equal(value, actual[key], err_msg=key)
+
+
+def test_sharded_vectorisation_matches_sync_through_episode_ends():
+    """3 envs in 2 shards (2 here, 1 in a worker): the same steps, ends and infos as sync."""
+    sync = make("Frostbite", num_envs=3, seed=5, max_episode_steps=25)
+    sharded = make(
+        "Frostbite", num_envs=3, seed=5, max_episode_steps=25, vectorization="shards", num_shards=2
+    )
+    assert sharded.shard_sizes == [2, 1]
+    for expected, actual in zip(sync.reset(), sharded.reset(), strict=True):
+        if isinstance(expected, dict) and "image" in expected:
+            np.testing.assert_array_equal(expected["image"], actual["image"])
+    ends = 0
+    for actions in random_actions(18, 60, seed=4).reshape(20, 3):
+        expected, actual = sync.step(actions), sharded.step(actions)
+        for part in ("image", "sound"):
+            np.testing.assert_array_equal(expected[0][part], actual[0][part])
+        for index in (1, 2, 3):
+            np.testing.assert_array_equal(expected[index], actual[index])
+        assert_same_infos(expected[4], actual[4])
+        ends += int(expected[3].sum())
+    assert ends == 0  # episodes of 25 steps have not ended after 20
+    for actions in random_actions(18, 30, seed=5).reshape(10, 3):
+        expected, actual = sync.step(actions), sharded.step(actions)
+        assert_same_infos(expected[4], actual[4])
+        ends += int(expected[3].sum())
+    assert ends == 3  # each env's time limit fell in the last 10 steps: final_obs compared
+    sync.close()
+    sharded.close()
+    assert not any(process.is_alive() for process in sharded._processes)
+
+
+def failing_env():
+    raise ValueError("this env cannot be built")
+
+
+def test_a_failing_worker_shard_raises_a_clear_error():
+    factories = [lambda: make_single_env("Pong"), failing_env]
+    with pytest.raises(RuntimeError, match="env worker process failed: ValueError: this env"):
+        ShardedVectorEnv(factories, num_shards=2)
+
+
 @pytest.mark.parametrize("name", PAPER_GAMES)
 def test_every_paper_game_resolves_and_builds(name):
     kind, rom_id = resolve_env_name(name)
@@ -166,3 +220,5 @@ def test_bad_vector_options():
         make("Pong", num_envs=0)
     with pytest.raises(UserError, match="vectorization"):
         make("Pong", vectorization="threads")
+    with pytest.raises(UserError, match="num_shards"):
+        make("Pong", vectorization="shards", num_shards=0)

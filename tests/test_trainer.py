@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 import signal
@@ -20,6 +21,7 @@ from noisy_agents.agent.ppo import PPOSettings, gae, ppo_update
 from noisy_agents.agent.trainer import Trainer
 from noisy_agents.cli import main
 from noisy_agents.config import TrainConfig
+from noisy_agents.envs import make
 from noisy_agents.rewards import REWARDS, IntrinsicReward, register
 from noisy_agents.runs import RunDirectory
 
@@ -123,6 +125,96 @@ def test_ppo_learns_a_contextual_bandit():
 
 
 # ------------------------------------------------------------------------ end to end
+def straightforward_ppo_update(
+    policy,
+    optimizer,
+    settings,
+    images,
+    actions,
+    old_log_probs,
+    advantages,
+    returns,
+    old_values,
+    generator,
+):
+    """CleanRL's update written out plainly: contiguous float frames, fancy indexing."""
+    minibatch_size = len(actions) // settings.num_minibatches
+    losses = []
+    for _ in range(settings.update_epochs):
+        order = torch.randperm(len(actions), generator=generator)
+        for start in range(0, len(actions), minibatch_size):
+            mb = order[start : start + minibatch_size]
+            hidden = policy.torso(images[mb].float() / 255.0)
+            distribution = torch.distributions.Categorical(logits=policy.actor(hidden))
+            log_ratio = distribution.log_prob(actions[mb]) - old_log_probs[mb]
+            ratio = log_ratio.exp()
+            adv = (advantages[mb] - advantages[mb].mean()) / (advantages[mb].std() + 1e-8)
+            clipped_ratio = ratio.clamp(1 - settings.clip_coef, 1 + settings.clip_coef)
+            policy_loss = torch.max(-adv * ratio, -adv * clipped_ratio).mean()
+            value_loss = 0.0
+            for head, critic in policy.critics.items():
+                value = critic(hidden).squeeze(-1)
+                old, target = old_values[head][mb], returns[head][mb]
+                clipped = old + (value - old).clamp(-settings.clip_coef, settings.clip_coef)
+                value_loss = (
+                    value_loss
+                    + 0.5 * torch.max((value - target) ** 2, (clipped - target) ** 2).mean()
+                )
+            entropy = distribution.entropy().mean()
+            loss = policy_loss - settings.ent_coef * entropy + settings.vf_coef * value_loss
+            optimizer.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(policy.parameters(), settings.max_grad_norm)
+            optimizer.step()
+            losses.append((policy_loss.item(), value_loss.item(), entropy.item()))
+    return losses[-1]
+
+
+def test_optimised_update_gives_the_straightforward_losses_and_weights():
+    """ppo_update feeds channels-last frames gathered with index_select (faster on CPU): on a
+    fixed batch of real Frostbite frames it must match the plain update's losses and weights."""
+    envs = make("Frostbite", num_envs=4, seed=0)
+    envs.reset()
+    frames = np.stack([envs.step(envs.action_space.sample())[0]["image"] for _ in range(16)])
+    envs.close()
+    images = torch.from_numpy(frames.reshape(64, 4, 84, 84))
+    torch.manual_seed(0)
+    policy = ActorCritic(num_actions=18, value_heads=("ext", "int"))
+    reference, initial = copy.deepcopy(policy), copy.deepcopy(policy)
+    actions = torch.randint(0, 18, (64,))
+    with torch.no_grad():
+        _, old_log_probs, _, old_values = policy.act(images, actions)
+    advantages = torch.randn(64)
+    returns = {head: value + torch.randn(64) for head, value in old_values.items()}
+    settings = PPOSettings(0.1, 0.01, 0.5, 0.5, update_epochs=3, num_minibatches=4)
+    batch = (images, actions, old_log_probs, advantages, returns, old_values)
+
+    optimised = ppo_update(
+        policy,
+        torch.optim.Adam(policy.parameters(), lr=2.5e-4, eps=1e-5),
+        settings,
+        *batch,
+        torch.Generator().manual_seed(1),
+    )
+    policy_loss, value_loss, entropy = straightforward_ppo_update(
+        reference,
+        torch.optim.Adam(reference.parameters(), lr=2.5e-4, eps=1e-5),
+        settings,
+        *batch,
+        torch.Generator().manual_seed(1),
+    )
+    assert optimised["policy_loss"] == pytest.approx(policy_loss, rel=1e-4, abs=1e-6)
+    assert optimised["value_loss"] == pytest.approx(value_loss, rel=1e-4)
+    assert optimised["entropy"] == pytest.approx(entropy, rel=1e-5)
+    for mine, theirs in zip(policy.parameters(), reference.parameters(), strict=True):
+        torch.testing.assert_close(mine, theirs, rtol=1e-4, atol=2e-6)
+    moved = max(
+        (p - q).abs().max().item()
+        for p, q in zip(policy.parameters(), initial.parameters(), strict=True)
+    )
+    assert moved > 1e-4  # 12 Adam steps of 2.5e-4 changed the weights
+
+
 def test_short_aep_run_writes_the_whole_run_directory(tmp_path):
     run = train(tiny_config(tmp_path, steps=192, checkpoint_every=2))
     assert TrainConfig.load(run.config_path).method == "aep"

@@ -82,7 +82,7 @@ def add_train_parser(commands: argparse._SubParsersAction) -> None:
     )
     train.add_argument("--checkpoint-every", type=positive_int, help="updates between checkpoints")
     train.add_argument("--device", choices=("auto", "cpu", "cuda"))
-    train.add_argument("--vectorization", choices=("sync", "async"))
+    train.add_argument("--vectorization", choices=("sync", "async", "shards"))
     train.add_argument("--learning-rate", type=float)
     train.add_argument("--rollout-steps", type=positive_int)
     train.add_argument("--torch-threads", type=int)
@@ -257,9 +257,26 @@ def run_report(args: argparse.Namespace) -> int:
 
 
 def run_bench(args: argparse.Namespace) -> int:
+    from noisy_agents.agent.trainer import select_device
     from noisy_agents.bench import run_benchmarks
+    from noisy_agents.rewards import REWARDS
 
-    run_benchmarks(args.seconds)
+    if args.torch_threads < 0:
+        raise UserError(f"--torch-threads must be >= 0, got {args.torch_threads}")
+    unknown = [m for m in args.methods or () if m not in REWARDS]
+    if unknown:
+        raise UserError(f"unknown method(s) {', '.join(unknown)}; choose from {', '.join(REWARDS)}")
+    table = run_benchmarks(
+        args.methods or list(REWARDS),
+        updates=args.updates,
+        seconds=args.seconds,
+        repeats=args.repeats,
+        device=select_device(args.device).type,
+        torch_threads=args.torch_threads,
+    )
+    print(table)
+    if args.out:
+        Path(args.out).write_text(table + "\n")
     return 0
 
 
@@ -319,8 +336,18 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--metric", choices=("mean", "max"), help="default: the sweep's own")
     report.set_defaults(run=run_report)
 
-    bench = commands.add_parser("bench", help="print env, feature and training speeds here")
-    bench.add_argument("--seconds", type=float, default=5.0)
+    bench = commands.add_parser(
+        "bench", help="one table of env, feature and training speeds and peak memory here"
+    )
+    bench.add_argument("--methods", nargs="+", metavar="METHOD", help="default: all")
+    bench.add_argument(
+        "--updates", type=positive_int, default=6, help="per training run (first 2 not timed)"
+    )
+    bench.add_argument("--repeats", type=positive_int, default=1, help="rounds of training runs")
+    bench.add_argument("--seconds", type=positive_int, default=5, help="per env benchmark")
+    bench.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
+    bench.add_argument("--torch-threads", type=int, default=0, help="0: one per core")
+    bench.add_argument("--out", help="also write the table (markdown) to this file")
     bench.set_defaults(run=run_bench)
     return parser
 

@@ -16,7 +16,7 @@ from noisy_agents.errors import UserError
 
 #: Config keys that may differ between a checkpoint and the run that resumes it: they change where
 #: and how fast a run trains, not what it learns.
-RUNTIME_KEYS = ("run_dir", "progress", "torch_threads", "device")
+RUNTIME_KEYS = ("run_dir", "progress", "torch_threads", "device", "vectorization")
 
 
 @dataclass
@@ -32,7 +32,7 @@ class TrainConfig:
     extrinsic: bool = False  #: also optimise the extrinsic reward (two value heads, RND style)
     reward_options: dict[str, Any] = field(default_factory=dict)  #: keyword options of the method
     env_options: dict[str, Any] = field(default_factory=dict)  #: e.g. sticky_actions, noop_max
-    vectorization: str = "sync"
+    vectorization: str = "shards"  #: sync, async, or shards (one per core: fastest here)
 
     # PPO (the paper's table; the rest as CleanRL's Atari PPO).
     rollout_steps: int = 128

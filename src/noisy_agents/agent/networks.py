@@ -7,6 +7,8 @@ import torch
 from torch import nn
 from torch.distributions import Categorical
 
+from noisy_agents.rewards.networks import conv_input
+
 
 def orthogonal_init(
     layer: nn.Module, gain: float = float(np.sqrt(2)), bias: float = 0.0
@@ -45,7 +47,7 @@ class ActorCritic(nn.Module):
         )
 
     def features(self, images: torch.Tensor) -> torch.Tensor:
-        return self.torso(images.float() / 255.0)
+        return self.torso(conv_input(images))
 
     def values(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
         hidden = self.features(images)

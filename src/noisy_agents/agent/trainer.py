@@ -6,7 +6,6 @@ Read top to bottom, as CleanRL's ``ppo_atari.py``; every hyper-parameter is in `
 from __future__ import annotations
 
 import math
-import os
 import random
 import time
 from collections import deque
@@ -23,7 +22,7 @@ from noisy_agents.agent.normalization import IntrinsicRewardNormalizer
 from noisy_agents.agent.ppo import PPOSettings, ValueStream, gae, ppo_update
 from noisy_agents.agent.rollout import Rollout
 from noisy_agents.config import TrainConfig
-from noisy_agents.envs import make, resolve_env_name
+from noisy_agents.envs import available_cores, make, resolve_env_name
 from noisy_agents.errors import UserError
 from noisy_agents.rewards import EnvSpec, IntrinsicReward, make_reward
 from noisy_agents.runs import RunDirectory
@@ -65,7 +64,8 @@ class Trainer:
         self.config = config
         self.run = run
         self.device = select_device(config.device)
-        torch.set_num_threads(config.torch_threads or os.cpu_count() or 1)
+        cores = config.torch_threads or available_cores()
+        torch.set_num_threads(cores)
         seed_everything(config.seed)
 
         self.envs = make(
@@ -73,6 +73,7 @@ class Trainer:
             config.num_envs,
             config.seed,
             vectorization=config.vectorization,
+            num_shards=cores if config.vectorization == "shards" else None,
             **config.env_options,
         )
         image_space = self.envs.single_observation_space["image"]
@@ -145,9 +146,11 @@ class Trainer:
             disable=not config.progress,
             dynamic_ncols=True,
         )
+        # Steps/s covers whole iterations (rollout, rewards, update, logging, checkpoint), so that
+        # it compares with other trainers' wall-clock rates.
+        last_tick = time.perf_counter()
         try:
             while self.update < config.num_updates:
-                start = time.perf_counter()
                 random_policy = self.reward.random_actions
                 if config.anneal_lr:
                     fraction = 1.0 - self.update / config.num_updates
@@ -156,7 +159,7 @@ class Trainer:
                 # 1. Collect a rollout.
                 for t in range(T):
                     rollout.observations[t] = next_image
-                    with torch.no_grad():
+                    with torch.inference_mode():
                         if random_policy:
                             action = torch.from_numpy(
                                 self.action_rng.integers(0, self.spec.num_actions, E)
@@ -205,9 +208,11 @@ class Trainer:
                     losses = self._ppo(rollout, next_image, intrinsic_raw)
                 self.update += 1
 
-                elapsed = time.perf_counter() - start
+                now = time.perf_counter()
+                steps_per_second = T * E / (now - last_tick)
+                last_tick = now
                 self._log(
-                    T * E / elapsed,
+                    steps_per_second,
                     intrinsic_raw,
                     losses,
                     {**reward_metrics, **module_metrics, "phase": rollout_phase},
@@ -220,7 +225,7 @@ class Trainer:
                     self.reward.save_artifacts(self.run.events)
                 progress.update(T * E)
                 progress.set_postfix(
-                    self._progress_fields(T * E / elapsed, module_metrics), refresh=False
+                    self._progress_fields(steps_per_second, module_metrics), refresh=False
                 )
         except (NonFiniteError, FloatingPointError) as exc:
             path = self.run.save_checkpoint(self._state(), self.update, periodic=False)

@@ -8,6 +8,7 @@ along a leading ``num_envs`` axis. ``envs.metadata["sound_sample_rate"]`` gives 
 from __future__ import annotations
 
 import difflib
+import os
 import re
 from collections.abc import Callable
 from typing import Any
@@ -15,6 +16,7 @@ from typing import Any
 import gymnasium as gym
 from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv, VectorEnv
 
+from noisy_agents.envs.sharded import ShardedVectorEnv
 from noisy_agents.errors import UserError
 
 #: The 20 games of the paper's supplement table, then its 5 hard-exploration games.
@@ -46,8 +48,8 @@ PAPER_GAMES: tuple[str, ...] = (
     "Gravitar",
 )
 BILLIARD = "Billiard"
-VECTORIZATION_MODES = ("sync", "async")
-#: Measured on 2 cores with 8 envs (benchmarks/bench_envs.py): see README.
+VECTORIZATION_MODES = ("sync", "async", "shards")
+#: ``make``'s default: no processes. Training defaults to ``"shards"`` (see ``envs/sharded.py``).
 DEFAULT_VECTORIZATION = "sync"
 
 
@@ -114,6 +116,7 @@ def make(
     seed: int = 0,
     *,
     vectorization: str = DEFAULT_VECTORIZATION,
+    num_shards: int | None = None,
     **options: Any,
 ) -> VectorEnv:
     """A Gymnasium vector env of ``num_envs`` copies of ``name`` that hear.
@@ -123,7 +126,9 @@ def make(
             id (``ALE/Frostbite-v5``), or ``Billiard``.
         num_envs: number of parallel environments.
         seed: environment ``i`` is seeded with ``seed + i`` on the first reset.
-        vectorization: ``"sync"`` (one process) or ``"async"`` (one subprocess per env).
+        vectorization: ``"sync"`` (one process), ``"async"`` (one subprocess per env) or
+            ``"shards"`` (``num_shards`` groups stepped at once, one in this process).
+        num_shards: for ``"shards"``; default one per available core, at most ``num_envs``.
         **options: per-environment options, e.g. ``sticky_actions=0.0`` or ``noop_max=0``.
 
     Autoreset uses ``AutoresetMode.SAME_STEP``: the step that ends an episode returns the first
@@ -141,10 +146,22 @@ def make(
     factories: list[Callable[[], gym.Env]] = [
         lambda: make_single_env(name, **options) for _ in range(num_envs)
     ]
+    if num_shards is not None and num_shards < 1:
+        raise UserError(f"num_shards must be a positive integer, got {num_shards}")
     if vectorization == "async":
         envs: VectorEnv = AsyncVectorEnv(factories, autoreset_mode=AutoresetMode.SAME_STEP)
+    elif vectorization == "shards":
+        shards = min(num_shards or available_cores(), num_envs)
+        envs = ShardedVectorEnv(factories, shards, autoreset_mode=AutoresetMode.SAME_STEP)
     else:
         envs = SyncVectorEnv(factories, autoreset_mode=AutoresetMode.SAME_STEP)
     envs.reset(seed=seed)
     envs.action_space.seed(seed)
     return envs
+
+
+def available_cores() -> int:
+    """Cores this process may run on (its affinity mask where the OS has one)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1

@@ -282,7 +282,8 @@ class AuditoryEventPrediction(IntrinsicReward):
         for _ in range(self.epochs):
             for index in batch.minibatches(len(batch) // self.minibatches, self.generator):
                 logits = self.classifier(
-                    batch.observations[index].to(self.device), batch.actions[index].to(self.device)
+                    batch.observations.index_select(0, index).to(self.device),
+                    batch.actions[index].to(self.device),
                 )
                 loss = F.cross_entropy(logits, labels[index].to(self.device))
                 self.optimizer.zero_grad()

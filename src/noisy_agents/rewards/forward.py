@@ -225,7 +225,7 @@ class PredictionReward(IntrinsicReward):
         return features.clamp(-CLIP, CLIP).to(self.device)
 
     def _to_device(self, tensor: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
-        return tensor[rows].to(self.device)
+        return tensor.index_select(0, rows).to(self.device)  # much faster than tensor[rows]
 
     @abstractmethod
     def _rewards(self, batch: Transitions, rows: torch.Tensor) -> torch.Tensor:

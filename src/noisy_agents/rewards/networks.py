@@ -6,6 +6,18 @@ import torch
 from torch import nn
 
 
+def conv_input(images: torch.Tensor) -> torch.Tensor:
+    """Images as float32 in channels-last memory; uint8 ones scaled to [0, 1].
+
+    oneDNN's CPU convolutions run about 20% faster forward-and-backward on channels-last input
+    (``benchmarks/bench_update.py``); the values, and so the maths, are the same.
+    """
+    converted = images.to(dtype=torch.float32, memory_format=torch.channels_last)
+    if images.dtype == torch.uint8:
+        converted = converted.div_(255.0)  # ``to`` made a copy: dividing in place is safe
+    return converted
+
+
 class ConvEncoder(nn.Module):
     """Three conv layers (``channels``, default 32 8x8/4, 64 4x4/2, 64 3x3/1) and a linear map
     to ``feature_dim``.
@@ -36,6 +48,4 @@ class ConvEncoder(nn.Module):
         )
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
-        if images.dtype == torch.uint8:
-            images = images.float() / 255.0
-        return self.net(images)
+        return self.net(conv_input(images))

@@ -1,0 +1,97 @@
+"""Where the PPO update's time goes, and the two layout choices that made it faster.
+
+    python benchmarks/bench_update.py [--threads 2] [--repeats 10]
+
+Prints, for one 256-frame minibatch of the Nature-CNN policy: forward+backward+Adam with frames
+in contiguous (NCHW) float memory and in channels-last memory; the minibatch gather of uint8
+frames with fancy indexing and with ``index_select``; then one whole ``ppo_update`` of a
+1,024-step rollout (4 epochs x 4 minibatches) as the trainer runs it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable
+
+import torch
+
+from noisy_agents.agent.networks import ActorCritic
+from noisy_agents.agent.ppo import PPOSettings, ppo_update
+
+BATCH, MINIBATCH, ACTIONS = 1024, 256, 18
+
+
+def milliseconds(function: Callable[[], object], repeats: int) -> float:
+    """Median of ``repeats`` timed calls after two untimed ones."""
+    function(), function()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        function()
+        times.append(time.perf_counter() - start)
+    return 1000 * sorted(times)[len(times) // 2]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=10)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    frames = torch.randint(0, 256, (BATCH, 4, 84, 84), dtype=torch.uint8)
+    index = torch.randperm(BATCH)[:MINIBATCH]
+    actions = torch.randint(0, ACTIONS, (BATCH,))
+    policy = ActorCritic(ACTIONS, ("ext",))
+    optimizer = torch.optim.Adam(policy.parameters(), lr=2.5e-4, eps=1e-5)
+
+    def train_step(images: torch.Tensor) -> None:
+        hidden = policy.torso(images)
+        log_probs = torch.log_softmax(policy.actor(hidden), -1)
+        loss = -log_probs.gather(1, actions[index, None]).mean()
+        loss = loss + policy.critics["ext"](hidden).pow(2).mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+
+    minibatch = frames[index]
+    contiguous = minibatch.float() / 255.0
+    channels_last = contiguous.contiguous(memory_format=torch.channels_last)
+    print(f"{args.threads} threads; one minibatch of {MINIBATCH} frames, median ms:")
+    rows = {
+        "forward+backward+Adam, NCHW float frames": lambda: train_step(contiguous),
+        "forward+backward+Adam, channels-last frames": lambda: train_step(channels_last),
+        "gather uint8 frames, frames[index]": lambda: frames[index],
+        "gather uint8 frames, frames.index_select(0, index)": lambda: frames.index_select(0, index),
+    }
+    for name, function in rows.items():
+        print(f"  {name:<52} {milliseconds(function, args.repeats):7.1f}")
+
+    settings = PPOSettings(0.1, 0.01, 0.5, 0.5, update_epochs=4, num_minibatches=4)
+    generator = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        _, old_log_probs, _, values = policy.act(frames, actions)
+    returns = {"ext": values["ext"] + torch.randn(BATCH)}
+    advantages = torch.randn(BATCH)
+
+    def update() -> None:
+        ppo_update(
+            policy,
+            optimizer,
+            settings,
+            frames,
+            actions,
+            old_log_probs,
+            advantages,
+            returns,
+            values,
+            generator,
+        )
+
+    repeats = max(1, args.repeats // 4)
+    print(f"ppo_update of {BATCH} steps (16 minibatches): {milliseconds(update, repeats):.0f} ms")
+
+
+if __name__ == "__main__":
+    main()

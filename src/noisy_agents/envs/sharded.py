@@ -1,0 +1,204 @@
+"""A vector env cut into shards that step at the same time: one in this process, the rest in one
+worker process each.
+
+On a machine with few cores the trainer's main process would otherwise sit idle while the
+emulators run. Gymnasium's ``AsyncVectorEnv`` gives every env its own process and leaves the main
+one waiting; here the main process steps its own shard while each worker steps a
+``SyncVectorEnv`` of its shard, so an 8-env rollout on 2 cores needs one extra process, not eight.
+Measured on this 2-core machine, PPO rollouts (policy inference plus stepping, Frostbite, 8 envs):
+``SyncVectorEnv`` 560 steps/s, ``AsyncVectorEnv`` 623, two gymnasium envs side by side (4 async +
+4 sync) 649, two shards 715 (``benchmarks/bench_envs.py`` has the env-only numbers).
+
+Every shard is a ``SyncVectorEnv`` with the same autoreset mode, and env ``i`` gets seed
+``seed + i`` as in one ``SyncVectorEnv``: for the same actions, the same episodes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+import traceback
+from collections.abc import Callable, Sequence
+from multiprocessing.connection import Connection
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv
+from gymnasium.vector.utils import CloudpickleWrapper, batch_space
+
+
+def _step_shard(
+    connection: Connection, env_fns: CloudpickleWrapper, autoreset_mode: AutoresetMode
+) -> None:
+    """Worker loop: build the shard, then answer ``(command, argument)`` messages."""
+    envs = None
+    try:
+        envs = SyncVectorEnv(env_fns.fn, autoreset_mode=autoreset_mode, copy=False)
+        connection.send(("ok", None))
+        while True:
+            command, argument = connection.recv()
+            if command == "step":
+                connection.send(("ok", envs.step(argument)))
+            elif command == "reset":
+                connection.send(("ok", envs.reset(**argument)))
+            elif command == "close":
+                break
+    except (KeyboardInterrupt, EOFError):
+        pass  # the main process is going away; it handles the interrupt
+    except Exception as exc:  # noqa: BLE001 - sent to the main process, raised there
+        connection.send(("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"))
+    finally:
+        if envs is not None:
+            envs.close()
+        connection.close()
+
+
+class ShardedVectorEnv(VectorEnv):
+    """``len(env_fns)`` envs in ``num_shards`` shards of near-equal size stepped concurrently:
+    shard 0 in this process, every other one in its own worker process."""
+
+    def __init__(
+        self,
+        env_fns: Sequence[Callable[[], gym.Env]],
+        num_shards: int,
+        autoreset_mode: AutoresetMode = AutoresetMode.NEXT_STEP,
+        context: str | None = None,
+    ) -> None:
+        if not 1 <= num_shards <= len(env_fns):
+            raise ValueError(f"num_shards must be in [1, {len(env_fns)}], got {num_shards}")
+        bounds = np.linspace(0, len(env_fns), num_shards + 1).round().astype(int)
+        self.shard_starts = bounds[:-1].tolist()
+        self.shard_sizes = np.diff(bounds).tolist()
+        # The local shard first: a bad env option then fails here, before any worker starts.
+        # copy=False: step() concatenates the shards' observations into new arrays anyway.
+        self.local = SyncVectorEnv(
+            env_fns[: self.shard_sizes[0]], autoreset_mode=autoreset_mode, copy=False
+        )
+        ctx = multiprocessing.get_context(context)
+        self._connections: list[Connection] = []
+        self._processes: list[multiprocessing.process.BaseProcess] = []
+        for start, size in zip(self.shard_starts[1:], self.shard_sizes[1:], strict=True):
+            ours, theirs = ctx.Pipe()
+            fns = CloudpickleWrapper(list(env_fns[start : start + size]))
+            process = ctx.Process(
+                target=_step_shard, args=(theirs, fns, autoreset_mode), daemon=True
+            )
+            process.start()
+            theirs.close()
+            self._connections.append(ours)
+            self._processes.append(process)
+        for connection in self._connections:
+            self._receive(connection)
+
+        self.num_envs = len(env_fns)
+        self.single_observation_space = self.local.single_observation_space
+        self.single_action_space = self.local.single_action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.metadata = {**self.local.metadata, "autoreset_mode": autoreset_mode}
+        self.render_mode = self.local.render_mode
+        self.spec = self.local.spec
+
+    def reset(
+        self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        seeds = self._shard_seeds(seed)
+        for connection, shard_seed in zip(self._connections, seeds[1:], strict=True):
+            connection.send(("reset", {"seed": shard_seed, "options": options}))
+        parts = [self.local.reset(seed=seeds[0], options=options)]
+        parts += [self._receive(connection) for connection in self._connections]
+        observations, infos = zip(*parts, strict=True)
+        return _concatenate(observations), _merge_vector_infos(infos, self.shard_sizes)
+
+    def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict]:
+        actions = np.asarray(actions)
+        for connection, start, size in zip(
+            self._connections, self.shard_starts[1:], self.shard_sizes[1:], strict=True
+        ):
+            connection.send(("step", actions[start : start + size]))
+        parts = [self.local.step(actions[: self.shard_sizes[0]])]
+        parts += [self._receive(connection) for connection in self._connections]
+        observations, rewards, terminations, truncations, infos = zip(*parts, strict=True)
+        return (
+            _concatenate(observations),
+            np.concatenate(rewards),
+            np.concatenate(terminations),
+            np.concatenate(truncations),
+            _merge_vector_infos(infos, self.shard_sizes),
+        )
+
+    def close_extras(self, **kwargs: Any) -> None:
+        for connection in self._connections:
+            with contextlib.suppress(BrokenPipeError, OSError):  # that worker already exited
+                connection.send(("close", None))
+        for process in self._processes:
+            process.join(timeout=5)
+            if process.is_alive():
+                process.terminate()
+        for connection in self._connections:
+            connection.close()
+        self.local.close()
+
+    # ----------------------------------------------------------------------------- helpers
+    def _shard_seeds(self, seed: int | Sequence[int] | None) -> list[Any]:
+        if seed is None:
+            return [None] * len(self.shard_sizes)
+        if isinstance(seed, int):
+            return [seed + start for start in self.shard_starts]
+        seeds = list(seed)
+        return [
+            seeds[start : start + size]
+            for start, size in zip(self.shard_starts, self.shard_sizes, strict=True)
+        ]
+
+    @staticmethod
+    def _receive(connection: Connection) -> Any:
+        try:
+            status, payload = connection.recv()
+        except EOFError:
+            raise RuntimeError("an env worker process died; see its output above") from None
+        if status == "error":
+            raise RuntimeError(f"an env worker process failed: {payload}")
+        return payload
+
+
+def _concatenate(parts: Sequence[Any]) -> Any:
+    """Batched observations of consecutive shards as one batch (dicts of arrays or arrays)."""
+    if isinstance(parts[0], dict):
+        return {key: _concatenate([part[key] for part in parts]) for key in parts[0]}
+    if isinstance(parts[0], tuple):
+        return tuple(_concatenate(items) for items in zip(*parts, strict=True))
+    return np.concatenate(parts)
+
+
+def _merge_vector_infos(infos: Sequence[dict[str, Any]], sizes: Sequence[int]) -> dict[str, Any]:
+    """Gymnasium vector infos of consecutive shards as the infos of one vector env.
+
+    Each key ``k`` comes with its mask ``_k``; where a shard lacks ``k`` its part is filled as
+    ``VectorEnv._add_info`` fills it (zeros, or None for objects) and masked out.
+    """
+    keys = dict.fromkeys(key for info in infos for key in info if not key.startswith("_"))
+    merged: dict[str, Any] = {}
+    for key in keys:
+        present = [np.asarray(info[key]) for info in infos if key in info]
+        if isinstance(next(info[key] for info in infos if key in info), dict):
+            merged[key] = _merge_vector_infos([info.get(key, {}) for info in infos], sizes)
+        else:
+            dtype = np.result_type(*present)
+            parts = [
+                np.asarray(info[key], dtype) if key in info else _blank(size, dtype)
+                for info, size in zip(infos, sizes, strict=True)
+            ]
+            merged[key] = np.concatenate(parts)
+        merged[f"_{key}"] = np.concatenate(
+            [
+                np.asarray(info.get(f"_{key}", np.full(size, key in info)), dtype=bool)
+                for info, size in zip(infos, sizes, strict=True)
+            ]
+        )
+    return merged
+
+
+def _blank(size: int, dtype: np.dtype) -> np.ndarray:
+    return np.full(size, None, dtype=object) if dtype.kind == "O" else np.zeros(size, dtype)
