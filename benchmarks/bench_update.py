@@ -3,9 +3,10 @@
     python benchmarks/bench_update.py [--threads 2] [--repeats 10]
 
 Prints, for one 256-frame minibatch of the Nature-CNN policy: forward+backward+Adam with frames
-in contiguous (NCHW) float memory and in channels-last memory; the minibatch gather of uint8
-frames with fancy indexing and with ``index_select``; then one whole ``ppo_update`` of a
-1,024-step rollout (4 epochs x 4 minibatches) as the trainer runs it.
+in contiguous (NCHW) float memory and in channels-last memory; three ways to make a minibatch's
+input from the rollout's uint8 frames (fancy indexing, ``index_select``, and gathering from frames
+converted once per update, as ``ppo_update`` does); then one whole ``ppo_update`` of a 1,024-step
+rollout (4 epochs x 4 minibatches) as the trainer runs it, with its fused Adam.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import torch
 
 from noisy_agents.agent.networks import ActorCritic
 from noisy_agents.agent.ppo import PPOSettings, ppo_update
+from noisy_agents.rewards.networks import conv_input
 
 BATCH, MINIBATCH, ACTIONS = 1024, 256, 18
 
@@ -44,7 +46,7 @@ def main() -> None:
     index = torch.randperm(BATCH)[:MINIBATCH]
     actions = torch.randint(0, ACTIONS, (BATCH,))
     policy = ActorCritic(ACTIONS, ("ext",))
-    optimizer = torch.optim.Adam(policy.parameters(), lr=2.5e-4, eps=1e-5)
+    optimizer = torch.optim.Adam(policy.parameters(), lr=2.5e-4, eps=1e-5, fused=True)
 
     def train_step(images: torch.Tensor) -> None:
         hidden = policy.torso(images)
@@ -58,15 +60,22 @@ def main() -> None:
     minibatch = frames[index]
     contiguous = minibatch.float() / 255.0
     channels_last = contiguous.contiguous(memory_format=torch.channels_last)
+    frames_hwc = conv_input(frames).permute(0, 2, 3, 1)
     print(f"{args.threads} threads; one minibatch of {MINIBATCH} frames, median ms:")
     rows = {
         "forward+backward+Adam, NCHW float frames": lambda: train_step(contiguous),
         "forward+backward+Adam, channels-last frames": lambda: train_step(channels_last),
-        "gather uint8 frames, frames[index]": lambda: frames[index],
-        "gather uint8 frames, frames.index_select(0, index)": lambda: frames.index_select(0, index),
+        "minibatch input: conv_input(frames[index])": lambda: conv_input(frames[index]),
+        "minibatch input: conv_input(frames.index_select(0, index))": lambda: conv_input(
+            frames.index_select(0, index)
+        ),
+        "minibatch input: gathered from frames converted once": lambda: frames_hwc.index_select(
+            0, index
+        ).permute(0, 3, 1, 2),
+        f"once per update: conv_input of all {BATCH} frames": lambda: conv_input(frames),
     }
     for name, function in rows.items():
-        print(f"  {name:<52} {milliseconds(function, args.repeats):7.1f}")
+        print(f"  {name:<60} {milliseconds(function, args.repeats):7.1f}")
 
     settings = PPOSettings(0.1, 0.01, 0.5, 0.5, update_epochs=4, num_minibatches=4)
     generator = torch.Generator().manual_seed(0)

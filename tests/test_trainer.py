@@ -171,8 +171,9 @@ def straightforward_ppo_update(
 
 
 def test_optimised_update_gives_the_straightforward_losses_and_weights():
-    """ppo_update feeds channels-last frames gathered with index_select (faster on CPU): on a
-    fixed batch of real Frostbite frames it must match the plain update's losses and weights."""
+    """ppo_update converts frames once to channels-last floats and gathers minibatches with
+    index_select, and the trainer's Adam is fused (all faster on the CPU): on a fixed batch of
+    real Frostbite frames they must match the plain update's losses and weights."""
     envs = make("Frostbite", num_envs=4, seed=0)
     envs.reset()
     frames = np.stack([envs.step(envs.action_space.sample())[0]["image"] for _ in range(16)])
@@ -191,7 +192,7 @@ def test_optimised_update_gives_the_straightforward_losses_and_weights():
 
     optimised = ppo_update(
         policy,
-        torch.optim.Adam(policy.parameters(), lr=2.5e-4, eps=1e-5),
+        torch.optim.Adam(policy.parameters(), lr=2.5e-4, eps=1e-5, fused=True),
         settings,
         *batch,
         torch.Generator().manual_seed(1),
@@ -343,6 +344,19 @@ def test_bad_flag_values_exit_2(argv, capsys):
         main(argv)
     assert exited.value.code == 2
     error_line(capsys)
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["bench", "--methods", "ppo", "curiosity"], "unknown method(s) curiosity"),
+        (["bench", "--updates", "2"], "--updates must be more than the 2 untimed"),
+        (["bench", "--torch-threads", "-1"], "--torch-threads must be >= 0"),
+    ],
+)
+def test_bad_bench_arguments_exit_2_before_measuring(argv, message, capsys):
+    assert main(argv) == 2
+    assert message in error_line(capsys)
 
 
 def test_missing_and_corrupt_run_directories(tmp_path, capsys):

@@ -258,11 +258,16 @@ def run_report(args: argparse.Namespace) -> int:
 
 def run_bench(args: argparse.Namespace) -> int:
     from noisy_agents.agent.trainer import select_device
-    from noisy_agents.bench import run_benchmarks
+    from noisy_agents.bench import WARMUP_UPDATES, run_benchmarks
     from noisy_agents.rewards import REWARDS
 
     if args.torch_threads < 0:
         raise UserError(f"--torch-threads must be >= 0, got {args.torch_threads}")
+    if args.updates <= WARMUP_UPDATES:
+        raise UserError(
+            f"--updates must be more than the {WARMUP_UPDATES} untimed warm-up updates, "
+            f"got {args.updates}"
+        )
     unknown = [m for m in args.methods or () if m not in REWARDS]
     if unknown:
         raise UserError(f"unknown method(s) {', '.join(unknown)}; choose from {', '.join(REWARDS)}")
@@ -341,7 +346,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument("--methods", nargs="+", metavar="METHOD", help="default: all")
     bench.add_argument(
-        "--updates", type=positive_int, default=6, help="per training run (first 2 not timed)"
+        "--updates", type=positive_int, default=6, help="per training run (the first 2 untimed)"
     )
     bench.add_argument("--repeats", type=positive_int, default=1, help="rounds of training runs")
     bench.add_argument("--seconds", type=positive_int, default=5, help="per env benchmark")

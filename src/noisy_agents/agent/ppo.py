@@ -8,6 +8,7 @@ import torch
 from torch import nn
 
 from noisy_agents.agent.networks import ActorCritic
+from noisy_agents.rewards.networks import conv_input
 
 
 @dataclass(frozen=True)
@@ -74,14 +75,18 @@ def ppo_update(
     """
     batch_size = actions.shape[0]
     minibatch_size = batch_size // settings.num_minibatches
+    # The frames become float once per update, not once per minibatch and epoch, in
+    # channels-last memory; a minibatch is then gathered from the (N, H, W, C) view, whose rows
+    # are contiguous, so it stays channels-last with no second copy. Same values as
+    # ``policy.act(observations[index])``; 6% faster here (BENCHMARKS.md).
+    frames_hwc = conv_input(observations).permute(0, 2, 3, 1)
     clip_fractions: list[float] = []
     for _ in range(settings.update_epochs):
         order = torch.randperm(batch_size, generator=generator, device=actions.device)
         for start in range(0, batch_size, minibatch_size):
             index = order[start : start + minibatch_size]
-            # index_select, not observations[index]: 20x faster for uint8 frames (13 ms vs 0.7
-            # ms per minibatch, benchmarks/bench_update.py), same values.
-            images = observations.index_select(0, index)
+            # index_select, not frames[index]: many times faster (benchmarks/bench_update.py).
+            images = frames_hwc.index_select(0, index).permute(0, 3, 1, 2)
             _, log_probs, entropy, values = policy.act(images, actions[index])
             log_ratio = log_probs - old_log_probs[index]
             ratio = log_ratio.exp()

@@ -91,8 +91,9 @@ class Trainer:
         self.policy = ActorCritic(spec.num_actions, tuple(s.head for s in self.streams)).to(
             self.device
         )
+        # fused: one kernel per tensor instead of several; the same update rule.
         self.optimizer = torch.optim.Adam(
-            self.policy.parameters(), lr=config.learning_rate, eps=1e-5
+            self.policy.parameters(), lr=config.learning_rate, eps=1e-5, fused=True
         )
         self.normalizer = IntrinsicRewardNormalizer(config.num_envs, config.gamma)
         self.ppo = PPOSettings(
