@@ -4,9 +4,9 @@
 
 Prints, for one 256-frame minibatch of the Nature-CNN policy: forward+backward+Adam with frames
 in contiguous (NCHW) float memory and in channels-last memory; three ways to make a minibatch's
-input from the rollout's uint8 frames (fancy indexing, ``index_select``, and gathering from frames
-converted once per update, as ``ppo_update`` does); then one whole ``ppo_update`` of a 1,024-step
-rollout (4 epochs x 4 minibatches) as the trainer runs it, with its fused Adam.
+input from the rollout's uint8 frames (fancy indexing, ``index_select``, and gathering from
+frames converted once per update by ``FloatFrames``, as the trainer does); then one whole
+``ppo_update`` of a 1,024-step rollout (4 epochs x 4 minibatches) with the trainer's fused Adam.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import torch
 
 from noisy_agents.agent.networks import ActorCritic
 from noisy_agents.agent.ppo import PPOSettings, ppo_update
-from noisy_agents.rewards.networks import conv_input
+from noisy_agents.rewards.networks import FloatFrames, conv_input
 
 BATCH, MINIBATCH, ACTIONS = 1024, 256, 18
 
@@ -60,7 +60,7 @@ def main() -> None:
     minibatch = frames[index]
     contiguous = minibatch.float() / 255.0
     channels_last = contiguous.contiguous(memory_format=torch.channels_last)
-    frames_hwc = conv_input(frames).permute(0, 2, 3, 1)
+    converted = FloatFrames(frames)
     print(f"{args.threads} threads; one minibatch of {MINIBATCH} frames, median ms:")
     rows = {
         "forward+backward+Adam, NCHW float frames": lambda: train_step(contiguous),
@@ -69,10 +69,8 @@ def main() -> None:
         "minibatch input: conv_input(frames.index_select(0, index))": lambda: conv_input(
             frames.index_select(0, index)
         ),
-        "minibatch input: gathered from frames converted once": lambda: frames_hwc.index_select(
-            0, index
-        ).permute(0, 3, 1, 2),
-        f"once per update: conv_input of all {BATCH} frames": lambda: conv_input(frames),
+        "minibatch input: FloatFrames.rows(index), converted once": lambda: converted.rows(index),
+        f"once per update: FloatFrames of all {BATCH} frames": lambda: FloatFrames(frames),
     }
     for name, function in rows.items():
         print(f"  {name:<60} {milliseconds(function, args.repeats):7.1f}")
@@ -89,7 +87,7 @@ def main() -> None:
             policy,
             optimizer,
             settings,
-            frames,
+            FloatFrames(frames),
             actions,
             old_log_probs,
             advantages,

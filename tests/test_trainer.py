@@ -23,6 +23,7 @@ from noisy_agents.cli import main
 from noisy_agents.config import TrainConfig
 from noisy_agents.envs import make
 from noisy_agents.rewards import REWARDS, IntrinsicReward, register
+from noisy_agents.rewards.networks import FloatFrames
 from noisy_agents.runs import RunDirectory
 
 TINY = dict(
@@ -112,7 +113,7 @@ def test_ppo_learns_a_contextual_bandit():
             policy,
             optimizer,
             settings,
-            images,
+            FloatFrames(images),
             actions,
             log_probs,
             rewards - values["ext"],
@@ -194,7 +195,8 @@ def test_optimised_update_gives_the_straightforward_losses_and_weights():
         policy,
         torch.optim.Adam(policy.parameters(), lr=2.5e-4, eps=1e-5, fused=True),
         settings,
-        *batch,
+        FloatFrames(images),
+        *batch[1:],
         torch.Generator().manual_seed(1),
     )
     policy_loss, value_loss, entropy = straightforward_ppo_update(

@@ -254,6 +254,12 @@ def machine_description(device: str) -> str:
     )
 
 
+def _rounds(runs: list[TrainingSpeed]) -> str:
+    if len(runs) == 1:
+        return ""
+    return " (rounds: " + " / ".join(f"{run.steps_per_second:,.1f}" for run in runs) + ")"
+
+
 def run_benchmarks(
     methods: Sequence[str],
     updates: int = 6,
@@ -303,7 +309,7 @@ def run_benchmarks(
         rows.append(
             (
                 f"{label}: {name}",
-                f"{speed[name]:,.1f} steps/s, peak {memory[name]:,.0f} MB",
+                f"{speed[name]:,.1f} steps/s{_rounds(rounds[name])}, peak {memory[name]:,.0f} MB",
                 ", ".join(ratios),
             )
         )

@@ -8,7 +8,7 @@ import torch
 from torch import nn
 
 from noisy_agents.agent.networks import ActorCritic
-from noisy_agents.rewards.networks import conv_input
+from noisy_agents.rewards.networks import FloatFrames
 
 
 @dataclass(frozen=True)
@@ -61,7 +61,7 @@ def ppo_update(
     policy: ActorCritic,
     optimizer: torch.optim.Optimizer,
     settings: PPOSettings,
-    observations: torch.Tensor,
+    frames: FloatFrames,
     actions: torch.Tensor,
     old_log_probs: torch.Tensor,
     advantages: torch.Tensor,
@@ -71,23 +71,17 @@ def ppo_update(
 ) -> dict[str, float]:
     """Clipped-surrogate PPO epochs over one flattened batch; returns the last epoch's losses.
 
-    Values are clipped as in CleanRL; advantages are normalised per minibatch.
+    Values are clipped as in CleanRL; advantages are normalised per minibatch. ``frames`` are the
+    batch's observations, converted once (the trainer shares them with the reward module).
     """
     batch_size = actions.shape[0]
     minibatch_size = batch_size // settings.num_minibatches
-    # The frames become float once per update, not once per minibatch and epoch, in
-    # channels-last memory; a minibatch is then gathered from the (N, H, W, C) view, whose rows
-    # are contiguous, so it stays channels-last with no second copy. Same values as
-    # ``policy.act(observations[index])``; 6% faster here (BENCHMARKS.md).
-    frames_hwc = conv_input(observations).permute(0, 2, 3, 1)
     clip_fractions: list[float] = []
     for _ in range(settings.update_epochs):
         order = torch.randperm(batch_size, generator=generator, device=actions.device)
         for start in range(0, batch_size, minibatch_size):
             index = order[start : start + minibatch_size]
-            # index_select, not frames[index]: many times faster (benchmarks/bench_update.py).
-            images = frames_hwc.index_select(0, index).permute(0, 3, 1, 2)
-            _, log_probs, entropy, values = policy.act(images, actions[index])
+            _, log_probs, entropy, values = policy.act(frames.rows(index), actions[index])
             log_ratio = log_probs - old_log_probs[index]
             ratio = log_ratio.exp()
             with torch.no_grad():

@@ -24,7 +24,7 @@ from noisy_agents.agent.rollout import Rollout
 from noisy_agents.config import TrainConfig
 from noisy_agents.envs import available_cores, make, resolve_env_name
 from noisy_agents.errors import UserError
-from noisy_agents.rewards import EnvSpec, IntrinsicReward, make_reward
+from noisy_agents.rewards import EnvSpec, IntrinsicReward, Transitions, make_reward
 from noisy_agents.runs import RunDirectory
 
 #: Episodes averaged into ``extrinsic_return_mean``.
@@ -206,7 +206,7 @@ class Trainer:
                 # 3. PPO on the rollout (a random-policy rollout only feeds the reward module).
                 losses: dict[str, float] = {}
                 if not random_policy:
-                    losses = self._ppo(rollout, next_image, intrinsic_raw)
+                    losses = self._ppo(rollout, batch, next_image, intrinsic_raw)
                 self.update += 1
 
                 now = time.perf_counter()
@@ -272,7 +272,11 @@ class Trainer:
                     )
 
     def _ppo(
-        self, rollout: Rollout, next_image: torch.Tensor, intrinsic_raw: torch.Tensor
+        self,
+        rollout: Rollout,
+        batch: Transitions,
+        next_image: torch.Tensor,
+        intrinsic_raw: torch.Tensor,
     ) -> dict[str, float]:
         T, E = rollout.actions.shape
         values = rollout.values
@@ -304,7 +308,7 @@ class Trainer:
             self.policy,
             self.optimizer,
             self.ppo,
-            rollout.observations.reshape(T * E, *rollout.observations.shape[2:]).to(self.device),
+            batch.frames(self.device),
             rollout.actions.reshape(-1).to(self.device),
             rollout.log_probs.reshape(-1).to(self.device),
             advantages.reshape(-1).to(self.device),

@@ -261,9 +261,7 @@ class AuditoryEventPrediction(IntrinsicReward):
         labels = self._labels(features)
         batch.derived["aep/labels"] = labels
         with torch.no_grad():
-            logits = self.classifier(
-                batch.observations.to(self.device), batch.actions.to(self.device)
-            )
+            logits = self.classifier(batch.frames(self.device).all(), batch.actions.to(self.device))
         cross_entropy = F.cross_entropy(logits, labels.to(self.device), reduction="none").cpu()
         self._last = {
             "accuracy": (logits.argmax(1).cpu() == labels).float().mean().item(),
@@ -282,8 +280,7 @@ class AuditoryEventPrediction(IntrinsicReward):
         for _ in range(self.epochs):
             for index in batch.minibatches(len(batch) // self.minibatches, self.generator):
                 logits = self.classifier(
-                    batch.observations.index_select(0, index).to(self.device),
-                    batch.actions[index].to(self.device),
+                    batch.frames(self.device).rows(index), batch.actions[index].to(self.device)
                 )
                 loss = F.cross_entropy(logits, labels[index].to(self.device))
                 self.optimizer.zero_grad()

@@ -19,6 +19,8 @@ from typing import Any, ClassVar
 
 import torch
 
+from noisy_agents.rewards.networks import FloatFrames
+
 
 @dataclass(frozen=True)
 class EnvSpec:
@@ -46,9 +48,18 @@ class Transitions:
     sounds: torch.Tensor  #: float32 ``(N, n_samples)`` in [-1, 1]
     num_envs: int
     derived: dict[str, Any] = field(default_factory=dict)
+    _frames: dict[str, FloatFrames] = field(default_factory=dict, repr=False)
 
     def __len__(self) -> int:
         return self.actions.shape[0]
+
+    def frames(self, device: torch.device) -> FloatFrames:
+        """``observations`` as float frames on ``device``, converted once for every reader of
+        the batch (the reward module's passes and the PPO update)."""
+        key = str(device)
+        if key not in self._frames:
+            self._frames[key] = FloatFrames(self.observations, device)
+        return self._frames[key]
 
     def minibatches(self, batch_size: int, generator: torch.Generator) -> list[torch.Tensor]:
         """Shuffled index tensors that cover the batch once."""

@@ -18,6 +18,30 @@ def conv_input(images: torch.Tensor) -> torch.Tensor:
     return converted
 
 
+class FloatFrames:
+    """uint8 frames ``(N, C, H, W)`` converted once to :func:`conv_input`'s form, for models that
+    read them many times (a reward pass, then minibatch epochs of several models).
+
+    Rows are gathered from an ``(N, H, W, C)`` view, whose rows are contiguous, so a minibatch
+    comes out channels-last with no second copy (``benchmarks/bench_update.py``: 3.1 ms per 256
+    frames, against 18.3 ms converting each minibatch).
+    """
+
+    def __init__(self, frames: torch.Tensor, device: torch.device | None = None) -> None:
+        self.device = frames.device if device is None else device
+        self._rows_last = conv_input(frames.to(self.device)).permute(0, 2, 3, 1)
+
+    def __len__(self) -> int:
+        return self._rows_last.shape[0]
+
+    def all(self) -> torch.Tensor:
+        return self._rows_last.permute(0, 3, 1, 2)
+
+    def rows(self, index: torch.Tensor) -> torch.Tensor:
+        # index_select, not [index]: many times faster for a batch of images.
+        return self._rows_last.index_select(0, index.to(self.device)).permute(0, 3, 1, 2)
+
+
 class ConvEncoder(nn.Module):
     """Three conv layers (``channels``, default 32 8x8/4, 64 4x4/2, 64 3x3/1) and a linear map
     to ``feature_dim``.
