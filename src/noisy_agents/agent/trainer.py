@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 import random
 import time
+import warnings
 from collections import deque
 from pathlib import Path
 from typing import Any
@@ -17,6 +18,7 @@ import torch
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
+from noisy_agents import PASSIVE_OPENMP
 from noisy_agents.agent.networks import ActorCritic
 from noisy_agents.agent.normalization import IntrinsicRewardNormalizer
 from noisy_agents.agent.ppo import PPOSettings, ValueStream, gae, ppo_update
@@ -66,6 +68,13 @@ class Trainer:
         self.device = select_device(config.device)
         cores = config.torch_threads or available_cores()
         torch.set_num_threads(cores)
+        if config.vectorization == "shards" and cores > 1 and not PASSIVE_OPENMP:
+            warnings.warn(
+                "torch was imported before noisy_agents, so its OpenMP threads spin-wait and "
+                "sharded envs run slower than sync ones; import noisy_agents first or set "
+                "OMP_WAIT_POLICY=PASSIVE",
+                stacklevel=2,
+            )
         seed_everything(config.seed)
 
         self.envs = make(

@@ -6,8 +6,9 @@ emulators run. Gymnasium's ``AsyncVectorEnv`` gives every env its own process an
 one waiting; here the main process steps its own shard while each worker steps a
 ``SyncVectorEnv`` of its shard, so an 8-env rollout on 2 cores needs one extra process, not eight.
 Measured on this 2-core machine, PPO rollouts (policy inference plus stepping, Frostbite, 8 envs):
-``SyncVectorEnv`` 560 steps/s, ``AsyncVectorEnv`` 623, two gymnasium envs side by side (4 async +
-4 sync) 649, two shards 715 (``benchmarks/bench_envs.py`` has the env-only numbers).
+``SyncVectorEnv`` 512-594 steps/s, two shards 712-777, gymnasium's ``AsyncVectorEnv`` about 623
+(``benchmarks/bench_envs.py`` has the env-only numbers). That needs passive OpenMP waits (see
+``noisy_agents/__init__.py``): with spinning threads two shards fell to 476-537.
 
 Every shard is a ``SyncVectorEnv`` with the same autoreset mode, and env ``i`` gets seed
 ``seed + i`` as in one ``SyncVectorEnv``: for the same actions, the same episodes.
