@@ -29,7 +29,7 @@ from gymnasium.vector import VectorEnv
 from noisy_agents import USER_OMP_WAIT_POLICY
 from noisy_agents.audio import SoundTextures
 from noisy_agents.config import TrainConfig
-from noisy_agents.envs import make
+from noisy_agents.envs import available_cores, make
 from noisy_agents.envs.atari import ATARI_SAMPLE_RATE
 
 #: The policy-update settings shared by our PPO and SB3's in the comparison (the paper's table).
@@ -163,7 +163,7 @@ def _sb3_train_and_time(updates: int, device: str, torch_threads: int) -> Traini
         def _on_step(self) -> bool:
             return True
 
-    torch.set_num_threads(torch_threads or _cores())
+    torch.set_num_threads(torch_threads or available_cores())
     gym.register_envs(ale_py)
     envs = VecFrameStack(
         make_atari_env("FrostbiteNoFrameskip-v4", n_envs=PPO_SETTINGS["num_envs"], seed=0),
@@ -189,10 +189,6 @@ def _sb3_train_and_time(updates: int, device: str, torch_threads: int) -> Traini
     envs.close()
     durations = np.diff(clock.ticks)[WARMUP_UPDATES:]
     return TrainingSpeed(float(np.median(steps_per_update / durations)), _peak_memory_mb())
-
-
-def _cores() -> int:
-    return os.cpu_count() or 1
 
 
 def _in_fresh_process(function: Callable[..., TrainingSpeed], *args) -> TrainingSpeed:
@@ -249,7 +245,7 @@ def machine_description(device: str) -> str:
         versions += f", stable-baselines3 {version('stable-baselines3')}"
     gpu = f", {torch.cuda.get_device_name()}" if device == "cuda" else ""
     return (
-        f"{cpu}, {_cores()} cores{gpu}; Python {platform.python_version()}, {versions}; "
+        f"{cpu}, {available_cores()} cores{gpu}; Python {platform.python_version()}, {versions}; "
         f"device {device}"
     )
 
