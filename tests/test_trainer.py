@@ -145,7 +145,7 @@ def straightforward_ppo_update(
         order = torch.randperm(len(actions), generator=generator)
         for start in range(0, len(actions), minibatch_size):
             mb = order[start : start + minibatch_size]
-            hidden = policy.torso(images[mb].float() / 255.0)
+            hidden = policy.torso(images[mb].to(torch.get_default_dtype()) / 255.0)
             distribution = torch.distributions.Categorical(logits=policy.actor(hidden))
             log_ratio = distribution.log_prob(actions[mb]) - old_log_probs[mb]
             ratio = log_ratio.exp()
@@ -171,15 +171,19 @@ def straightforward_ppo_update(
     return losses[-1]
 
 
-def test_optimised_update_gives_the_straightforward_losses_and_weights():
-    """ppo_update converts frames once to channels-last floats and gathers minibatches with
-    index_select, and the trainer's Adam is fused (all faster on the CPU): on a fixed batch of
-    real Frostbite frames they must match the plain update's losses and weights."""
-    envs = make("Frostbite", num_envs=4, seed=0)
-    envs.reset()
-    frames = np.stack([envs.step(envs.action_space.sample())[0]["image"] for _ in range(16)])
-    envs.close()
-    images = torch.from_numpy(frames.reshape(64, 4, 84, 84))
+@pytest.fixture
+def float64_default():
+    """Both updates in float64: float32 sums round differently on different CPUs (oneDNN picks
+    other kernels with AVX-512 than with AVX2), float64's rounding is 1e-9 times smaller."""
+    previous = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float64)
+    yield
+    torch.set_default_dtype(previous)
+
+
+def _update_both_ways(images, returns_offset: float = 0.0):
+    """One optimised and one straightforward update of the same policy on the same batch; the
+    straightforward one's returns are scaled by ``1 + returns_offset`` (0: the very same batch)."""
     torch.manual_seed(0)
     policy = ActorCritic(num_actions=18, value_heads=("ext", "int"))
     reference, initial = copy.deepcopy(policy), copy.deepcopy(policy)
@@ -189,33 +193,68 @@ def test_optimised_update_gives_the_straightforward_losses_and_weights():
     advantages = torch.randn(64)
     returns = {head: value + torch.randn(64) for head, value in old_values.items()}
     settings = PPOSettings(0.1, 0.01, 0.5, 0.5, update_epochs=3, num_minibatches=4)
-    batch = (images, actions, old_log_probs, advantages, returns, old_values)
-
     optimised = ppo_update(
         policy,
         torch.optim.Adam(policy.parameters(), lr=2.5e-4, eps=1e-5, fused=True),
         settings,
         FloatFrames(images),
-        *batch[1:],
+        actions,
+        old_log_probs,
+        advantages,
+        returns,
+        old_values,
         torch.Generator().manual_seed(1),
     )
-    policy_loss, value_loss, entropy = straightforward_ppo_update(
+    reference_returns = {head: r * (1.0 + returns_offset) for head, r in returns.items()}
+    straightforward = straightforward_ppo_update(
         reference,
         torch.optim.Adam(reference.parameters(), lr=2.5e-4, eps=1e-5),
         settings,
-        *batch,
+        images,
+        actions,
+        old_log_probs,
+        advantages,
+        reference_returns,
+        old_values,
         torch.Generator().manual_seed(1),
     )
-    assert optimised["policy_loss"] == pytest.approx(policy_loss, rel=1e-4, abs=1e-6)
-    assert optimised["value_loss"] == pytest.approx(value_loss, rel=1e-4)
-    assert optimised["entropy"] == pytest.approx(entropy, rel=1e-5)
-    for mine, theirs in zip(policy.parameters(), reference.parameters(), strict=True):
-        torch.testing.assert_close(mine, theirs, rtol=1e-4, atol=2e-6)
-    moved = max(
+    return optimised, straightforward, policy, reference, initial
+
+
+def _largest_weight_difference(policy, reference) -> float:
+    return max(
         (p - q).abs().max().item()
-        for p, q in zip(policy.parameters(), initial.parameters(), strict=True)
+        for p, q in zip(policy.parameters(), reference.parameters(), strict=True)
     )
-    assert moved > 1e-4  # 12 Adam steps of 2.5e-4 changed the weights
+
+
+#: Largest weight difference the two float64 updates may show. Measured on an Intel AVX-512
+#: host: 8.9e-16 (float32 there: 8.6e-5); returns off by 0.1% give 7.7e-4, off by 1e-6 give 1e-7.
+SAME_UPDATE_TOLERANCE = 1e-10
+
+
+def test_optimised_update_gives_the_straightforward_losses_and_weights(float64_default):
+    """ppo_update converts frames once to channels-last floats and gathers minibatches with
+    index_select, and the trainer's Adam is fused (all faster on the CPU): on a fixed batch of
+    real Frostbite frames they must match the plain update's losses and weights, and a batch
+    whose returns are off by 0.1% must not."""
+    envs = make("Frostbite", num_envs=4, seed=0)
+    envs.reset()
+    frames = np.stack([envs.step(envs.action_space.sample())[0]["image"] for _ in range(16)])
+    envs.close()
+    images = torch.from_numpy(frames.reshape(64, 4, 84, 84))
+
+    optimised, (policy_loss, value_loss, entropy), policy, reference, initial = (
+        _update_both_ways(images)
+    )
+    assert optimised["policy_loss"] == pytest.approx(policy_loss, rel=1e-9, abs=1e-12)
+    assert optimised["value_loss"] == pytest.approx(value_loss, rel=1e-9)
+    assert optimised["entropy"] == pytest.approx(entropy, rel=1e-9)
+    assert _largest_weight_difference(policy, reference) < SAME_UPDATE_TOLERANCE
+    assert _largest_weight_difference(policy, initial) > 1e-4  # 12 Adam steps of 2.5e-4 moved
+
+    *_, off_policy, off_reference, _ = _update_both_ways(images, returns_offset=1e-3)
+    assert _largest_weight_difference(off_policy, off_reference) > 100 * SAME_UPDATE_TOLERANCE
 
 
 def test_short_aep_run_writes_the_whole_run_directory(tmp_path):

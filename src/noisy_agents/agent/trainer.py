@@ -301,6 +301,7 @@ class Trainer:
             rewards["int"] = self.normalizer(intrinsic_raw)
         advantages = torch.zeros((T, E))
         returns = {}
+        fit: dict[str, float] = {}
         for stream in self.streams:
             adv, ret = gae(
                 rewards[stream.head],
@@ -313,7 +314,8 @@ class Trainer:
             )
             advantages += stream.advantage_coef * adv
             returns[stream.head] = ret.reshape(-1).to(self.device)
-        return ppo_update(
+            fit[f"explained_variance_{stream.head}"] = explained_variance(values[stream.head], ret)
+        losses = ppo_update(
             self.policy,
             self.optimizer,
             self.ppo,
@@ -325,6 +327,7 @@ class Trainer:
             {k: v.reshape(-1).to(self.device) for k, v in values.items()},
             self.generator,
         )
+        return {**losses, **fit}
 
     def _check_finite(self, what: str, tensor: torch.Tensor) -> None:
         if not torch.isfinite(tensor).all():
@@ -418,6 +421,15 @@ class Trainer:
         # The emulators cannot be checkpointed through the vector env: resumed envs restart
         # from a fresh seed, so a resumed run continues the training but not the same episodes.
         self.envs.reset(seed=self.config.seed + 1000 * self.update)
+
+
+def explained_variance(predicted: torch.Tensor, target: torch.Tensor) -> float:
+    """``1 - Var(target - predicted) / Var(target)``: 1 is a perfect value head, 0 no better than
+    a constant, negative worse (CleanRL's diagnostic, on the rollout's values and returns)."""
+    variance = target.var().item()
+    if variance == 0:
+        return math.nan
+    return 1.0 - (target - predicted).var().item() / variance
 
 
 def numpy_global_state() -> list[Any]:

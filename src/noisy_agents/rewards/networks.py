@@ -7,12 +7,15 @@ from torch import nn
 
 
 def conv_input(images: torch.Tensor) -> torch.Tensor:
-    """Images as float32 in channels-last memory; uint8 ones scaled to [0, 1].
+    """Images as floats in channels-last memory; uint8 ones scaled to [0, 1].
 
-    oneDNN's CPU convolutions run about 20% faster forward-and-backward on channels-last input
-    (``benchmarks/bench_update.py``); the values, and so the maths, are the same.
+    Float images keep their dtype; uint8 ones become torch's default float dtype (float32
+    unless a caller, say a float64 test, changed it). oneDNN's CPU convolutions run about 20%
+    faster forward-and-backward on channels-last input (``benchmarks/bench_update.py``); the
+    values, and so the maths, are the same.
     """
-    converted = images.to(dtype=torch.float32, memory_format=torch.channels_last)
+    dtype = images.dtype if images.is_floating_point() else torch.get_default_dtype()
+    converted = images.to(dtype=dtype, memory_format=torch.channels_last)
     if images.dtype == torch.uint8:
         converted = converted.div_(255.0)  # ``to`` made a copy: dividing in place is safe
     return converted
