@@ -12,23 +12,27 @@ from noisy_agents.rewards import EnvSpec, Transitions
 def record(game: str, steps: int, seed: int = 0, num_envs: int = 2) -> tuple[Transitions, EnvSpec]:
     """``steps`` random-action steps of ``num_envs`` envs of ``game``, flattened time-major.
 
-    At episode ends ``next_observations`` holds the true final frame, as the trainer gives it.
+    At episode ends ``next_observations`` and ``sounds`` hold the true final observation, and
+    ``observation_sounds`` is the clip that arrived with each observation, as the trainer gives
+    them.
     """
     envs = make(game, num_envs=num_envs, seed=seed)
     rng = np.random.default_rng(seed)
     n_actions = int(envs.single_action_space.n)
     obs, _ = envs.reset()
-    images, actions, next_images, sounds = [], [], [], []
+    images, actions, next_images, sounds, observation_sounds = [], [], [], [], []
     for _ in range(steps):
         action = rng.integers(0, n_actions, size=num_envs)
         nxt, _, terminated, truncated, info = envs.step(action)
-        next_image = nxt["image"].copy()
+        next_image, sound = nxt["image"].copy(), nxt["sound"].copy()
         for i in np.flatnonzero(terminated | truncated):
             next_image[i] = info["final_obs"][i]["image"]
+            sound[i] = info["final_obs"][i]["sound"]
         images.append(obs["image"])
+        observation_sounds.append(obs["sound"])
         actions.append(action)
         next_images.append(next_image)
-        sounds.append(nxt["sound"])
+        sounds.append(sound)
         obs = nxt
     spec = EnvSpec(
         observation_shape=obs["image"].shape[1:],
@@ -48,5 +52,6 @@ def record(game: str, steps: int, seed: int = 0, num_envs: int = 2) -> tuple[Tra
         next_observations=rows(next_images),
         sounds=rows(sounds),
         num_envs=num_envs,
+        observation_sounds=rows(observation_sounds),
     )
     return batch, spec

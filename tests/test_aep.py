@@ -37,6 +37,7 @@ def synthetic_batch(rng: np.random.Generator, n: int = 128) -> Transitions:
         next_observations=images,
         sounds=torch.from_numpy(action_sounds(actions, rng)),
         num_envs=8,
+        observation_sounds=torch.zeros(n, 2048),
     )
 
 
@@ -82,6 +83,7 @@ def test_novelty_is_high_for_a_new_sound_and_low_for_a_known_one():
         silent_and_tone.next_observations[keep],
         silent_and_tone.sounds[keep],
         8,
+        silent_and_tone.observation_sounds[keep],
     )
     for _ in range(3):
         novelty.compute(known)
@@ -94,6 +96,7 @@ def test_novelty_is_high_for_a_new_sound_and_low_for_a_known_one():
         known.observations[:16],
         torch.from_numpy(action_sounds(noise_actions, rng)),
         8,
+        torch.zeros(16, 2048),
     )
     new = novelty.compute(noise)
     assert new[0].item() > 5 * max(familiar, 1e-3)
@@ -120,7 +123,7 @@ def test_phase_switch_and_kmeans_on_real_game_clips(frostbite_batches, tmp_path)
     assert torch.isfinite(rewards).all() and rewards.mean() > 0
     # Silence is one class of its own: every silent clip gets it, and no clearly audible clip
     # does (faint clips, below -30 dBFS RMS, may join it: the features gate quiet channels).
-    labels = batch.derived["aep/labels"]
+    labels = batch.derived["aep/targets"]
     level = batch.sounds.std(dim=1)  # a constant level is silence: the features drop DC
     silent = level == 0
     assert silent.any() and (~silent).any()

@@ -1,4 +1,4 @@
-"""The baseline intrinsic rewards (ICM, RF, RND, Disagreement, sound regression, *-sound) on real
+"""The baseline intrinsic rewards (ICM, RF, RND, Disagreement and their *-sound variants) on real
 frames and sounds recorded from ALE games."""
 
 from __future__ import annotations
@@ -18,14 +18,13 @@ BASELINES = [
     "rf",
     "rnd",
     "disagreement",
-    "sound-regression",
     "icm-sound",
     "rf-sound",
     "rnd-sound",
     "disagreement-sound",
 ]
 #: Small networks and a quick learning rate keep the whole file fast on two cores.
-SMALL = {"hidden_dim": 64, "learning_rate": 1e-3, "epochs": 2, "minibatches": 2}
+SMALL = {"hidden_dim": 64, "learning_rate": 1e-3, "epochs": 2, "minibatches": 2, "init_steps": 64}
 #: The loss whose fall shows learning. ICM's forward targets are the very features its inverse
 #: loss is reshaping, so its forward loss on a fixed batch may rise for a while; the inverse
 #: loss may not.
@@ -56,13 +55,11 @@ def novel() -> Transitions:
 
 
 def small(name: str, seed: int, spec: EnvSpec) -> IntrinsicReward:
-    # sound-regression names its encoder width as AEP does.
-    width = "encoder_dim" if name == "sound-regression" else "feature_dim"
-    return make_reward(name, spec, CPU, seed, **SMALL, **{width: 32})
+    return make_reward(name, spec, CPU, seed, **SMALL, feature_dim=32)
 
 
 def warmed_up(name: str, spec: EnvSpec, batch: Transitions, seed: int = 0) -> IntrinsicReward:
-    """A module past its random-action warm-up rollout (which only fits statistics)."""
+    """A module past its random-action warm-up (one 64-step batch, which only fits statistics)."""
     module = small(name, seed, spec)
     assert module.random_actions
     assert torch.equal(module.compute(batch), torch.zeros(len(batch)))
@@ -78,7 +75,7 @@ def updates(module: IntrinsicReward, batch: Transitions, n: int = 6) -> list[dic
 def test_all_registered() -> None:
     assert set(BASELINES) <= set(REWARDS)
     for name in BASELINES:
-        assert REWARDS[name].uses_sound == (name.endswith("-sound") or name == "sound-regression")
+        assert REWARDS[name].uses_sound == name.endswith("-sound")
 
 
 @pytest.mark.parametrize("name", BASELINES)
@@ -133,7 +130,7 @@ def test_deterministic_given_seed(name: str, game: tuple[Transitions, EnvSpec]) 
     assert not torch.equal(first.compute(batch), other.compute(batch))
 
 
-@pytest.mark.parametrize("name", ["icm", "rnd", "icm-sound", "rnd-sound", "sound-regression"])
+@pytest.mark.parametrize("name", ["icm", "rnd", "icm-sound", "rnd-sound"])
 def test_only_listening_modules_hear(name: str, game: tuple[Transitions, EnvSpec]) -> None:
     batch, spec = game
     module = warmed_up(name, spec, batch)
@@ -144,6 +141,7 @@ def test_only_listening_modules_hear(name: str, game: tuple[Transitions, EnvSpec
         batch.next_observations,
         torch.zeros_like(batch.sounds),
         batch.num_envs,
+        torch.zeros_like(batch.observation_sounds),
     )
     changed = not torch.equal(module.compute(batch), module.compute(silent))
     assert changed == module.uses_sound
@@ -155,7 +153,7 @@ def test_only_listening_modules_hear(name: str, game: tuple[Transitions, EnvSpec
         ("disagreement", {"ensemble_size": 1}),
         ("disagreement", {"bootstrap_keep": 0.0}),
         ("rnd", {"predictor_proportion": 1.5}),
-        ("rf", {"init_rollouts": 0}),
+        ("rf", {"init_steps": 0}),
         ("icm", {"minibatches": 0}),
     ],
 )

@@ -244,8 +244,8 @@ def test_optimised_update_gives_the_straightforward_losses_and_weights(float64_d
     envs.close()
     images = torch.from_numpy(frames.reshape(64, 4, 84, 84))
 
-    optimised, (policy_loss, value_loss, entropy), policy, reference, initial = (
-        _update_both_ways(images)
+    optimised, (policy_loss, value_loss, entropy), policy, reference, initial = _update_both_ways(
+        images
     )
     assert optimised["policy_loss"] == pytest.approx(policy_loss, rel=1e-9, abs=1e-12)
     assert optimised["value_loss"] == pytest.approx(value_loss, rel=1e-9)
@@ -473,7 +473,12 @@ SMALL_OPTIONS = {
     "aep": TINY_AEP,
     "aep-random-collection": TINY_AEP,
     "sound-novelty": {"encoder_dim": 32, "hidden_dim": 32},
-    "sound-regression": {"encoder_dim": 32, "hidden_dim": 32},
+    "sound-regression": TINY_AEP,
+    **{
+        name: {"init_steps": 64}
+        for name in ("icm", "rf", "rnd", "disagreement")
+        for name in (name, f"{name}-sound")
+    },
 }
 
 

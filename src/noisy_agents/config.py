@@ -45,8 +45,8 @@ class TrainConfig:
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
     gae_lambda: float = 0.95
-    gamma: float = 0.99  #: intrinsic (non-episodic) returns, and extrinsic ones for plain PPO
-    gamma_ext: float = 0.999  #: extrinsic returns when combined with an intrinsic reward
+    gamma: float = 0.99  #: intrinsic (non-episodic) returns
+    gamma_ext: float = 0.999  #: extrinsic returns, of plain PPO and of --extrinsic alike (RND's)
     ext_coef: float = 2.0  #: advantage = ext_coef * A_ext + int_coef * A_int
     int_coef: float = 1.0
 

@@ -71,6 +71,8 @@ def ppo_update(
 ) -> dict[str, float]:
     """Clipped-surrogate PPO epochs over one flattened batch; returns the last epoch's losses.
 
+    ``generator`` (a CPU one) shuffles the minibatches.
+
     Values are clipped as in CleanRL; advantages are normalised per minibatch. ``frames`` are the
     batch's observations, converted once (the trainer shares them with the reward module).
     """
@@ -78,7 +80,7 @@ def ppo_update(
     minibatch_size = batch_size // settings.num_minibatches
     clip_fractions: list[float] = []
     for _ in range(settings.update_epochs):
-        order = torch.randperm(batch_size, generator=generator, device=actions.device)
+        order = torch.randperm(batch_size, generator=generator).to(actions.device)
         for start in range(0, batch_size, minibatch_size):
             index = order[start : start + minibatch_size]
             _, log_probs, entropy, values = policy.act(frames.rows(index), actions[index])

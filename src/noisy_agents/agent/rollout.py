@@ -14,7 +14,8 @@ class Rollout:
     """``steps x num_envs`` transitions, time-major, on the CPU.
 
     ``dones[t]`` marks an episode that ended at step ``t``; there ``next_observations[t]`` and
-    ``sounds[t]`` hold that episode's true last observation (autoreset SAME_STEP puts the next
+    ``sounds[t]`` hold that episode's true last observation, and ``observation_sounds[t + 1]`` the
+    next episode's first (silence) (autoreset SAME_STEP puts the next
     episode's first one in the step's return). ``bootstraps[t]`` is ``gamma_ext * V(final obs)``
     where a time limit, not the game, ended the episode.
     """
@@ -22,6 +23,7 @@ class Rollout:
     observations: torch.Tensor
     next_observations: torch.Tensor
     sounds: torch.Tensor
+    observation_sounds: torch.Tensor
     actions: torch.Tensor
     log_probs: torch.Tensor
     extrinsic_rewards: torch.Tensor
@@ -43,6 +45,7 @@ class Rollout:
             observations=torch.zeros((*shape, *observation_shape), dtype=torch.uint8),
             next_observations=torch.zeros((*shape, *observation_shape), dtype=torch.uint8),
             sounds=torch.zeros((*shape, sound_samples)),
+            observation_sounds=torch.zeros((*shape, sound_samples)),
             actions=torch.zeros(shape, dtype=torch.long),
             log_probs=torch.zeros(shape),
             extrinsic_rewards=torch.zeros(shape),
@@ -61,4 +64,5 @@ class Rollout:
             next_observations=self.next_observations.reshape(steps * num_envs, *image_shape),
             sounds=self.sounds.reshape(steps * num_envs, -1),
             num_envs=num_envs,
+            observation_sounds=self.observation_sounds.reshape(steps * num_envs, -1),
         )

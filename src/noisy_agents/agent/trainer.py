@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from gymnasium.vector import VectorEnv
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
@@ -24,7 +25,7 @@ from noisy_agents.agent.normalization import IntrinsicRewardNormalizer
 from noisy_agents.agent.ppo import PPOSettings, ValueStream, gae, ppo_update
 from noisy_agents.agent.rollout import Rollout
 from noisy_agents.config import TrainConfig
-from noisy_agents.envs import available_cores, make, resolve_env_name
+from noisy_agents.envs import available_cores, env_seeds, make, resolve_env_name
 from noisy_agents.errors import UserError
 from noisy_agents.rewards import EnvSpec, IntrinsicReward, Transitions, make_reward
 from noisy_agents.runs import RunDirectory
@@ -48,20 +49,33 @@ def select_device(name: str) -> torch.device:
 
 
 def value_streams(config: TrainConfig, reward: IntrinsicReward) -> tuple[ValueStream, ...]:
-    """Plain PPO: extrinsic only. Otherwise intrinsic, plus extrinsic with ``--extrinsic``."""
+    """Plain PPO: extrinsic only. Otherwise intrinsic, plus extrinsic with ``--extrinsic``.
+
+    The extrinsic stream is the same in both (``gamma_ext``, ``ext_coef``), so plain PPO and an
+    intrinsic method with ``--extrinsic`` differ only in the intrinsic stream.
+    """
+    extrinsic = ValueStream("ext", config.gamma_ext, episodic=True, advantage_coef=config.ext_coef)
     if reward.extrinsic_only:
-        return (ValueStream("ext", config.gamma, episodic=True, advantage_coef=1.0),)
+        return (extrinsic,)
     intrinsic = ValueStream("int", config.gamma, episodic=False, advantage_coef=config.int_coef)
     if not config.extrinsic:
         return (intrinsic,)
-    extrinsic = ValueStream("ext", config.gamma_ext, episodic=True, advantage_coef=config.ext_coef)
     return (extrinsic, intrinsic)
 
 
 class Trainer:
     """One run: builds envs, policy and reward module from a config, trains, logs, checkpoints."""
 
-    def __init__(self, config: TrainConfig, run: RunDirectory, resume: bool = False) -> None:
+    def __init__(
+        self,
+        config: TrainConfig,
+        run: RunDirectory,
+        resume: bool = False,
+        envs: VectorEnv | None = None,
+    ) -> None:
+        """``envs``: train on this vector env (observing ``image`` and ``sound`` as
+        :func:`noisy_agents.envs.make`'s do, autoreset SAME_STEP) instead of one made from
+        ``config.env``."""
         config.validate()
         self.config = config
         self.run = run
@@ -77,7 +91,7 @@ class Trainer:
             )
         seed_everything(config.seed)
 
-        self.envs = make(
+        self.envs = envs or make(
             config.env,
             config.num_envs,
             config.seed,
@@ -113,7 +127,8 @@ class Trainer:
             config.update_epochs,
             config.num_minibatches,
         )
-        self.generator = torch.Generator(device=self.device).manual_seed(config.seed)
+        # On the CPU whatever the device: its state then resumes on any machine.
+        self.generator = torch.Generator().manual_seed(config.seed)
         self.action_rng = np.random.default_rng(config.seed)
 
         self.update = 0
@@ -124,7 +139,7 @@ class Trainer:
         if resume:
             self._restore(run.load_checkpoint())
         self.metrics_log = run.metrics_log()
-        in_physics_world = resolve_env_name(config.env)[0] == "billiard"
+        in_physics_world = envs is None and resolve_env_name(config.env)[0] == "billiard"
         self.episodes_log = run.episodes_log(("collisions",) if in_physics_world else ())
         self.metrics_log.create()
         self.episodes_log.create()
@@ -149,6 +164,7 @@ class Trainer:
 
         obs, _ = self.envs.reset()
         next_image = torch.from_numpy(obs["image"])
+        next_sound = torch.from_numpy(obs["sound"])
         progress = tqdm(
             total=config.steps,
             initial=self.global_step,
@@ -169,6 +185,7 @@ class Trainer:
                 # 1. Collect a rollout.
                 for t in range(T):
                     rollout.observations[t] = next_image
+                    rollout.observation_sounds[t] = next_sound
                     with torch.inference_mode():
                         if random_policy:
                             action = torch.from_numpy(
@@ -182,9 +199,10 @@ class Trainer:
                     rollout.actions[t] = action.cpu()
                     obs, reward, terminated, truncated, info = self.envs.step(action.cpu().numpy())
                     next_image = torch.from_numpy(obs["image"])
+                    next_sound = torch.from_numpy(obs["sound"])
                     ended = np.logical_or(terminated, truncated)
                     rollout.next_observations[t] = next_image
-                    rollout.sounds[t] = torch.from_numpy(obs["sound"])
+                    rollout.sounds[t] = next_sound
                     rollout.extrinsic_rewards[t] = torch.from_numpy(
                         np.asarray(reward, dtype=np.float32)
                     )
@@ -195,7 +213,7 @@ class Trainer:
                         # An env that just ended reports its last step's collisions in final_info.
                         self.episode_collisions += np.where(ended, 0, info["collisions"])
                     if ended.any():
-                        self._end_episodes(t, ended, truncated, info, rollout)
+                        self._end_episodes(t, ended, terminated, truncated, info, rollout)
 
                 # 2. Intrinsic reward of the rollout, then the reward module learns from it.
                 batch = rollout.transitions()
@@ -207,15 +225,17 @@ class Trainer:
                     "reward-module loss", torch.tensor(list(reward_metrics.values()))
                 )
                 module_metrics = self.reward.metrics()
-                if module_metrics.get("phase", 0.0) != self.phase:
-                    # A new reward (say AEP's phase 2) has a new scale: restart its statistics.
-                    self.phase = module_metrics["phase"]
-                    self.normalizer = IntrinsicRewardNormalizer(E, config.gamma)
 
                 # 3. PPO on the rollout (a random-policy rollout only feeds the reward module).
                 losses: dict[str, float] = {}
                 if not random_policy:
                     losses = self._ppo(rollout, batch, next_image, intrinsic_raw)
+                if module_metrics.get("phase", 0.0) != self.phase:
+                    # From the next rollout on the reward is another one (say AEP's phase 2) with
+                    # another scale: its statistics start afresh, fed by its own rewards only
+                    # (this rollout's old-kind rewards went through the old statistics above).
+                    self.phase = module_metrics["phase"]
+                    self.normalizer = IntrinsicRewardNormalizer(E, config.gamma)
                 self.update += 1
 
                 now = time.perf_counter()
@@ -249,7 +269,7 @@ class Trainer:
         return self.run.path
 
     # ------------------------------------------------------------------------- the pieces
-    def _end_episodes(self, t, ended, truncated, info, rollout: Rollout) -> None:
+    def _end_episodes(self, t, ended, terminated, truncated, info, rollout: Rollout) -> None:
         """Log finished episodes; put the true final observation in place of the reset one."""
         final_obs = info["final_obs"]
         final_info = info["final_info"]
@@ -272,8 +292,9 @@ class Trainer:
             self.episodes_log.append(row)
             self.recent_returns.append(episode_return)
             extrinsic = next((s for s in self.streams if s.head == "ext"), None)
-            if truncated[env_index] and extrinsic is not None:
-                # A time limit is not a real end: bootstrap the extrinsic return from it.
+            if truncated[env_index] and not terminated[env_index] and extrinsic is not None:
+                # A time limit is not a real end: bootstrap the extrinsic return from it. A game
+                # that ended on the time limit's last step did end: nothing follows it.
                 with torch.no_grad():
                     image = torch.from_numpy(last["image"])[None].to(self.device)
                     rollout.bootstraps[t, env_index] = (
@@ -384,6 +405,8 @@ class Trainer:
             "recent_returns": list(self.recent_returns),
             "rng": {
                 "torch": torch.get_rng_state(),
+                # Action sampling on a GPU draws from the CUDA generators.
+                "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
                 "generator": self.generator.get_state(),
                 "numpy": numpy_global_state(),
                 "python": random.getstate(),
@@ -413,6 +436,10 @@ class Trainer:
         self.recent_returns.extend(state["recent_returns"])
         rng = state["rng"]
         torch.set_rng_state(rng["torch"])
+        # A GPU run resumed on a CPU-only machine has no use for them (and the reverse has none).
+        if torch.cuda.is_available():
+            for index, cuda_state in enumerate(rng.get("cuda", [])[: torch.cuda.device_count()]):
+                torch.cuda.set_rng_state(cuda_state, index)
         self.generator.set_state(rng["generator"])
         name, keys, position, has_gauss, cached = rng["numpy"]
         np.random.set_state((name, np.array(keys, dtype=np.uint32), position, has_gauss, cached))
@@ -420,7 +447,7 @@ class Trainer:
         self.action_rng.bit_generator.state = rng["actions"]
         # The emulators cannot be checkpointed through the vector env: resumed envs restart
         # from a fresh seed, so a resumed run continues the training but not the same episodes.
-        self.envs.reset(seed=self.config.seed + 1000 * self.update)
+        self.envs.reset(seed=env_seeds(self.config.seed, self.config.num_envs, self.update))
 
 
 def explained_variance(predicted: torch.Tensor, target: torch.Tensor) -> float:

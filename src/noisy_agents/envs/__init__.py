@@ -14,6 +14,7 @@ from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv, VectorEnv
 
 from noisy_agents.envs.sharded import ShardedVectorEnv
@@ -125,7 +126,8 @@ def make(
         name: an Atari game as the paper writes it (``Frostbite``), an ale-py ROM id, a Gymnasium
             id (``ALE/Frostbite-v5``), or ``Billiard``.
         num_envs: number of parallel environments.
-        seed: environment ``i`` is seeded with ``seed + i`` on the first reset.
+        seed: the run's seed; environment ``i`` gets ``env_seeds(seed, num_envs)[i]`` on the first
+            reset.
         vectorization: ``"sync"`` (one process), ``"async"`` (one subprocess per env) or
             ``"shards"`` (``num_shards`` groups stepped at once, one in this process).
         num_shards: for ``"shards"``; default one per available core, at most ``num_envs``.
@@ -155,9 +157,20 @@ def make(
         envs = ShardedVectorEnv(factories, shards, autoreset_mode=AutoresetMode.SAME_STEP)
     else:
         envs = SyncVectorEnv(factories, autoreset_mode=AutoresetMode.SAME_STEP)
-    envs.reset(seed=seed)
+    envs.reset(seed=env_seeds(seed, num_envs))
     envs.action_space.seed(seed)
     return envs
+
+
+def env_seeds(seed: int, num_envs: int, generation: int = 0) -> list[int]:
+    """Seeds of ``num_envs`` envs for run seed ``seed``, independent across run seeds.
+
+    ``seed + i`` would give runs 0 and 1 seven of their eight env seeds in common (no-op starts,
+    sticky-action streams); numpy's ``SeedSequence`` spawns unrelated ones. ``generation``
+    draws another independent set for the same run (a resumed run's fresh episodes).
+    """
+    children = np.random.SeedSequence(seed, spawn_key=(generation,)).spawn(num_envs)
+    return [int(child.generate_state(1)[0]) for child in children]
 
 
 def available_cores() -> int:

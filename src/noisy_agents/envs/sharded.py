@@ -10,8 +10,9 @@ Measured on this 2-core machine, PPO rollouts (policy inference plus stepping, F
 (``benchmarks/bench_envs.py`` has the env-only numbers). That needs passive OpenMP waits (see
 ``noisy_agents/__init__.py``): with spinning threads two shards fell to 476-537.
 
-Every shard is a ``SyncVectorEnv`` with the same autoreset mode, and env ``i`` gets seed
-``seed + i`` as in one ``SyncVectorEnv``: for the same actions, the same episodes.
+Every shard is a ``SyncVectorEnv`` with the same autoreset mode, and env ``i`` gets the seed it
+would get in one ``SyncVectorEnv`` (``seed + i``, or the ``i``-th of a list): for the same
+actions, the same episodes.
 """
 
 from __future__ import annotations

@@ -202,6 +202,8 @@ class AuditoryEventPrediction(IntrinsicReward):
     """
 
     uses_sound = True
+    #: The name of phase 2's loss in the logged metrics.
+    loss_name = "classifier_loss"
     #: Collect phase-1 clips with a uniform random policy (the ``aep-random-collection`` ablation).
     collect_randomly = False
     #: Switch to event prediction after phase 1 (``sound-novelty`` never does).
@@ -258,36 +260,34 @@ class AuditoryEventPrediction(IntrinsicReward):
             novelty = self.clusters.observe(features.numpy())
             self.collected_steps += len(batch)
             return torch.from_numpy(novelty)
-        labels = self._labels(features)
-        batch.derived["aep/labels"] = labels
+        targets = self._targets(features)
+        batch.derived["aep/targets"] = targets
         with torch.no_grad():
-            logits = self.classifier(batch.frames(self.device).all(), batch.actions.to(self.device))
-        cross_entropy = F.cross_entropy(logits, labels.to(self.device), reduction="none").cpu()
-        self._last = {
-            "accuracy": (logits.argmax(1).cpu() == labels).float().mean().item(),
-            **{f"event_freq_{k}": v for k, v in enumerate(self._frequencies(labels))},
-        }
-        self._keep_examples(batch, labels)
-        return cross_entropy
+            outputs = self.classifier(
+                batch.frames(self.device).all(), batch.actions.to(self.device)
+            )
+        errors = self._errors(outputs, targets.to(self.device)).cpu()
+        self._last = self._rollout_metrics(batch, outputs.cpu(), targets)
+        return errors
 
     def update(self, batch: Transitions) -> dict[str, float]:
         if self.phase == COLLECT:
             if self.predicts_events and self._saturated():
-                self._define_events()
+                self._end_collection()
             return {"clusters": float(len(self.clusters.centres))}
-        labels = batch.derived["aep/labels"]
+        targets = batch.derived["aep/targets"]
         losses = []
         for _ in range(self.epochs):
             for index in batch.minibatches(len(batch) // self.minibatches, self.generator):
-                logits = self.classifier(
+                outputs = self.classifier(
                     batch.frames(self.device).rows(index), batch.actions[index].to(self.device)
                 )
-                loss = F.cross_entropy(logits, labels[index].to(self.device))
+                loss = self._errors(outputs, targets[index].to(self.device)).mean()
                 self.optimizer.zero_grad()
                 loss.backward()
                 self.optimizer.step()
                 losses.append(loss.item())
-        return {"classifier_loss": float(np.mean(losses)), **self._last}
+        return {self.loss_name: float(np.mean(losses)), **self._last}
 
     def metrics(self) -> dict[str, float]:
         n_events = len(self.clusters.centres) if self.phase == COLLECT else len(self.event_centres)
@@ -300,37 +300,61 @@ class AuditoryEventPrediction(IntrinsicReward):
             or self.clusters.steps_since_growth >= self.patience_steps
         )
 
-    def _define_events(self) -> None:
-        """K-means (k-means++) on the collected clips; its centres are the event classes."""
+    def _end_collection(self) -> None:
+        """Freeze the sound-feature space, define the targets in it, build the predictor."""
         space = self.clusters.space
         self.event_mean = space.mean().float()
         self.event_scale = space.scale().float()
-        data = (
-            (torch.from_numpy(self.clusters.collected) - self.event_mean) * self.event_scale
-        ).numpy()
+        self._define_targets(self._standardise(torch.from_numpy(self.clusters.collected)))
+        self._build_classifier(self._num_outputs())
+        self.phase = PREDICT
+        self.clusters.collected = self.clusters.collected[:0]  # no longer needed
+
+    def _standardise(self, features: torch.Tensor) -> torch.Tensor:
+        """Features in the family-weighted space frozen at the end of phase 1."""
+        return (features - self.event_mean) * self.event_scale
+
+    # The four methods below are what phase 2 predicts; :class:`SoundRegression` overrides them.
+    def _define_targets(self, collected: torch.Tensor) -> None:
+        """K-means (k-means++) on the collected clips; its centres are the event classes."""
+        data = collected.numpy()
         distinct = len(np.unique(data.round(4), axis=0))
         k = max(1, min(self.max_events, max(2, len(self.clusters.centres)), distinct))
         kmeans = KMeans(n_clusters=k, init="k-means++", n_init=4, random_state=self.seed).fit(data)
         self.event_centres = torch.from_numpy(kmeans.cluster_centers_).float()
-        self._build_classifier(k)
-        self.phase = PREDICT
-        self.clusters.collected = self.clusters.collected[:0]  # no longer needed
 
-    def _build_classifier(self, num_events: int) -> None:
+    def _num_outputs(self) -> int:
+        return len(self.event_centres)
+
+    def _targets(self, features: torch.Tensor) -> torch.Tensor:
+        """The event class of each clip: the nearest K-means centre."""
+        return torch.cdist(self._standardise(features), self.event_centres).argmin(dim=1)
+
+    def _errors(self, outputs: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+        """Cross-entropy of the observed class, per row."""
+        return F.cross_entropy(outputs, targets, reduction="none")
+
+    def _rollout_metrics(
+        self, batch: Transitions, outputs: torch.Tensor, targets: torch.Tensor
+    ) -> dict[str, float]:
+        """Accuracy and class frequencies to log; keeps gallery examples."""
+        self._keep_examples(batch, targets)
+        return {
+            "accuracy": (outputs.argmax(1) == targets).float().mean().item(),
+            **{f"event_freq_{k}": v for k, v in enumerate(self._frequencies(targets))},
+        }
+
+    def _build_classifier(self, num_outputs: int) -> None:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(self.seed)
             self.classifier = EventClassifier(
                 self.spec.observation_shape[0],
                 self.spec.num_actions,
-                num_events,
+                num_outputs,
                 self.encoder_dim,
                 self.hidden_dim,
             ).to(self.device)
         self.optimizer = torch.optim.Adam(self.classifier.parameters(), lr=self.learning_rate)
-
-    def _labels(self, features: torch.Tensor) -> torch.Tensor:
-        standardised = (features - self.event_mean) * self.event_scale
-        return torch.cdist(standardised, self.event_centres).argmin(dim=1)
 
     def _frequencies(self, labels: torch.Tensor) -> list[float]:
         counts = torch.bincount(labels, minlength=len(self.event_centres)).float()
@@ -360,7 +384,7 @@ class AuditoryEventPrediction(IntrinsicReward):
             "sample_rate": self.spec.sample_rate,
         }
         (directory / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        if self.phase == PREDICT:
+        if len(self.event_centres):
             np.save(directory / "centres.npy", self.event_centres.numpy())
         if self.examples:
             frames, clips, events = [], [], []
@@ -403,7 +427,7 @@ class AuditoryEventPrediction(IntrinsicReward):
         if self.phase == PREDICT:
             self.event_centres = state["event_centres"]
             self.event_mean, self.event_scale = state["event_mean"], state["event_scale"]
-            self._build_classifier(len(self.event_centres))
+            self._build_classifier(self._num_outputs())
             self.classifier.load_state_dict(state["classifier"])
             self.optimizer.load_state_dict(state["optimizer"])
 

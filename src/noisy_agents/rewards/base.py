@@ -36,8 +36,11 @@ class EnvSpec:
 class Transitions:
     """A rollout flattened time-major: row ``t * num_envs + e`` is env ``e``'s step ``t``.
 
-    ``sounds[i]`` is the audio that step ``i`` produced (it arrived with ``next_observations[i]``).
-    At an episode's end, ``next_observations`` holds that episode's true final observation.
+    ``sounds[i]`` is the audio that step ``i`` produced (it arrived with ``next_observations[i]``);
+    ``observation_sounds[i]`` is the audio that arrived with ``observations[i]`` (the previous
+    step's clip; silence at an episode's first step), what an agent has heard when it acts.
+    At an episode's end, ``next_observations`` and ``sounds`` hold that episode's true final
+    observation.
     ``derived`` lets a module compute something once per batch (say, sound features) in
     ``compute`` and reuse it in ``update``; keys are the module's own.
     """
@@ -47,6 +50,7 @@ class Transitions:
     next_observations: torch.Tensor  #: uint8 ``(N, 4, 84, 84)``
     sounds: torch.Tensor  #: float32 ``(N, n_samples)`` in [-1, 1]
     num_envs: int
+    observation_sounds: torch.Tensor  #: float32 ``(N, n_samples)`` in [-1, 1]
     derived: dict[str, Any] = field(default_factory=dict)
     _frames: dict[str, FloatFrames] = field(default_factory=dict, repr=False)
 

@@ -6,7 +6,7 @@ import torch
 
 from noisy_agents.errors import UserError
 from noisy_agents.rewards.base import EnvSpec, Transitions
-from noisy_agents.rewards.forward import FeatureDynamicsReward, masked_mean
+from noisy_agents.rewards.forward import WARMUP_STEPS, FeatureDynamicsReward, masked_mean
 from noisy_agents.rewards.registry import register
 
 
@@ -34,7 +34,7 @@ class Disagreement(FeatureDynamicsReward):
         learning_rate: float = 1e-4,
         epochs: int = 3,
         minibatches: int = 4,
-        init_rollouts: int = 1,
+        init_steps: int = WARMUP_STEPS,
     ) -> None:
         if ensemble_size < 2:
             raise UserError(f"ensemble_size must be at least 2 to disagree, got {ensemble_size}")
@@ -51,7 +51,7 @@ class Disagreement(FeatureDynamicsReward):
             learning_rate=learning_rate,
             epochs=epochs,
             minibatches=minibatches,
-            init_rollouts=init_rollouts,
+            init_steps=init_steps,
         )
 
     def _rewards(self, batch: Transitions, rows: torch.Tensor) -> torch.Tensor:
@@ -71,6 +71,6 @@ class Disagreement(FeatureDynamicsReward):
 
 @register("disagreement-sound")
 class DisagreementSound(Disagreement):
-    """Disagreement whose forward models also hear the step's sound textures (supplement C)."""
+    """Disagreement whose forward models also hear the textures of the clip heard at ``s_t``."""
 
     uses_sound = True

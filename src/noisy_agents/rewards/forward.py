@@ -27,6 +27,10 @@ from noisy_agents.rewards.base import EnvSpec, IntrinsicReward, Transitions
 from noisy_agents.rewards.networks import ConvEncoder
 from noisy_agents.rewards.sound import BatchSoundFeatures
 
+#: Agent steps of random actions that fit the baselines' statistics before their rewards count:
+#: about the 10K of large-scale curiosity and RND, and AEP's phase-1 budget (the same warm-up
+#: budget for every arm of a comparison).
+WARMUP_STEPS = 10_000
 #: Rows per forward pass when computing rewards: bounds memory on big rollouts.
 REWARD_CHUNK = 512
 #: Standardised inputs are clipped to this range, as RND clips its observations.
@@ -139,16 +143,21 @@ def masked_mean(losses: torch.Tensor, keep: float, generator: torch.Generator) -
 class PredictionReward(IntrinsicReward):
     """Base of the baselines: warm-up, training loop, chunked rewards, sound inputs, checkpoints.
 
-    The first ``init_rollouts`` rollouts are collected by a uniform random policy
+    The rollouts of the first ``init_steps`` agent steps are collected by a uniform random policy
     (:attr:`random_actions`) and only fit normalisation statistics (their rewards are zero), as
-    large-scale curiosity and RND initialise their observation statistics from a random agent.
+    large-scale curiosity and RND initialise their observation statistics from a random agent
+    (one rollout is too few: pixels that rarely change get a std near 0 and saturate).
     Subclasses build their networks inside :meth:`seeded`, pass them to :meth:`_setup`, and
     define :meth:`_rewards` and :meth:`_losses` on row indices of a batch.
 
     When the class sets ``uses_sound``, :meth:`_sound` gives the sound-texture features of each
-    transition's clip (the one ``sounds[i]`` holds), standardised by running statistics
+    transition's clip (the field :attr:`sound_clips` names), standardised by running statistics
     (:class:`~noisy_agents.audio.RunningStandardizer`, updated on every rollout) and clipped.
     """
+
+    #: Which clip a listening module hears: ``"sounds"`` (what the step produced, arriving with
+    #: ``s_{t+1}``) or ``"observation_sounds"`` (what arrived with ``s_t``).
+    sound_clips: ClassVar[str] = "sounds"
 
     def __init__(
         self,
@@ -159,13 +168,13 @@ class PredictionReward(IntrinsicReward):
         learning_rate: float,
         epochs: int,
         minibatches: int,
-        init_rollouts: int,
+        init_steps: int,
     ) -> None:
         super().__init__(spec, device, seed)
         for option, value in (
             ("epochs", epochs),
             ("minibatches", minibatches),
-            ("init_rollouts", init_rollouts),
+            ("init_steps", init_steps),
         ):
             if value < 1:
                 raise UserError(f"{option} must be a positive integer, got {value}")
@@ -174,15 +183,15 @@ class PredictionReward(IntrinsicReward):
         self.learning_rate = learning_rate
         self.epochs = epochs
         self.minibatches = minibatches
-        self.init_rollouts = init_rollouts
-        self.warmup_rollouts = 0
+        self.init_steps = init_steps
+        self.warmup_steps = 0
         self.generator = torch.Generator().manual_seed(seed)
         self.statistics: dict[str, RunningMeanStd] = {}
         self.sound_features: BatchSoundFeatures | None = None
         self.sound_statistics: RunningStandardizer | None = None
         self.sound_dim = 0
         if self.uses_sound:
-            self.sound_features = BatchSoundFeatures(spec)
+            self.sound_features = BatchSoundFeatures(spec, clips=self.sound_clips)
             self.sound_dim = self.sound_features.dim
             self.sound_statistics = RunningStandardizer(self.sound_dim)
 
@@ -203,8 +212,8 @@ class PredictionReward(IntrinsicReward):
 
     @property
     def warming_up(self) -> bool:
-        """True until ``init_rollouts`` rollouts have fitted the statistics."""
-        return self.warmup_rollouts < self.init_rollouts
+        """True until ``init_steps`` agent steps have fitted the statistics."""
+        return self.warmup_steps < self.init_steps
 
     @property
     def random_actions(self) -> bool:
@@ -247,7 +256,7 @@ class PredictionReward(IntrinsicReward):
     def update(self, batch: Transitions) -> dict[str, float]:
         if self.warming_up:
             self._fit_statistics(batch, warmup=True)
-            self.warmup_rollouts += 1
+            self.warmup_steps += len(batch)
             return {}
         self._fit_statistics(batch, warmup=False)
         batch_size = math.ceil(len(batch) / self.minibatches)
@@ -269,7 +278,7 @@ class PredictionReward(IntrinsicReward):
             "generator": self.generator.get_state(),
             "statistics": {name: s.state_dict() for name, s in self.statistics.items()},
             "sound_statistics": self.sound_statistics.state_dict() if self.sound_statistics else {},
-            "warmup_rollouts": self.warmup_rollouts,
+            "warmup_steps": self.warmup_steps,
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -280,7 +289,7 @@ class PredictionReward(IntrinsicReward):
             stats.load_state_dict(state["statistics"][name])
         if self.sound_statistics is not None:
             self.sound_statistics.load_state_dict(state["sound_statistics"])
-        self.warmup_rollouts = int(state["warmup_rollouts"])
+        self.warmup_steps = int(state["warmup_steps"])
 
 
 class FeatureDynamicsReward(PredictionReward):
@@ -293,7 +302,14 @@ class FeatureDynamicsReward(PredictionReward):
     (:meth:`_feature_learners`). ``ensemble_size`` forward models predict the next features from
     ``[features, sound features if uses_sound, one-hot action]``; features enter them with their
     gradient stopped, and the targets too. Reward and loss: squared error, mean over features.
+
+    The sound they hear is the clip that arrived with ``s_t`` (the paper's supplement: the
+    current state's visual and sound features predict the next embedding). The clip the action
+    produced arrives with ``s_{t+1}``: fed as input it would leak the outcome, and lower the
+    error exactly on sound events.
     """
+
+    sound_clips: ClassVar[str] = "observation_sounds"
 
     #: Whether the encoder is trained (by the networks of :meth:`_feature_learners`).
     learns_features: ClassVar[bool] = False
@@ -310,7 +326,7 @@ class FeatureDynamicsReward(PredictionReward):
         learning_rate: float,
         epochs: int,
         minibatches: int,
-        init_rollouts: int,
+        init_steps: int,
     ) -> None:
         super().__init__(
             spec,
@@ -319,7 +335,7 @@ class FeatureDynamicsReward(PredictionReward):
             learning_rate=learning_rate,
             epochs=epochs,
             minibatches=minibatches,
-            init_rollouts=init_rollouts,
+            init_steps=init_steps,
         )
         if feature_dim < 1 or hidden_dim < 1:
             raise UserError(

@@ -7,7 +7,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from noisy_agents.rewards.base import EnvSpec, Transitions
-from noisy_agents.rewards.forward import FeatureDynamicsReward, glorot_init_
+from noisy_agents.rewards.forward import WARMUP_STEPS, FeatureDynamicsReward, glorot_init_
 from noisy_agents.rewards.registry import register
 
 
@@ -35,7 +35,7 @@ class ICM(FeatureDynamicsReward):
         learning_rate: float = 1e-4,
         epochs: int = 3,
         minibatches: int = 4,
-        init_rollouts: int = 1,
+        init_steps: int = WARMUP_STEPS,
     ) -> None:
         super().__init__(
             spec,
@@ -47,7 +47,7 @@ class ICM(FeatureDynamicsReward):
             learning_rate=learning_rate,
             epochs=epochs,
             minibatches=minibatches,
-            init_rollouts=init_rollouts,
+            init_steps=init_steps,
         )
 
     def _feature_learners(self, feature_dim: int, hidden_dim: int) -> dict[str, nn.Module]:
@@ -68,6 +68,6 @@ class ICM(FeatureDynamicsReward):
 
 @register("icm-sound")
 class ICMSound(ICM):
-    """ICM whose forward model also hears the step's sound textures (supplement section C)."""
+    """ICM whose forward model also hears the sound textures of the clip heard at ``s_t``."""
 
     uses_sound = True

@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 
 from noisy_agents.rewards.base import EnvSpec
-from noisy_agents.rewards.forward import FeatureDynamicsReward
+from noisy_agents.rewards.forward import WARMUP_STEPS, FeatureDynamicsReward
 from noisy_agents.rewards.registry import register
 
 
@@ -29,7 +29,7 @@ class RandomFeatures(FeatureDynamicsReward):
         learning_rate: float = 1e-4,
         epochs: int = 3,
         minibatches: int = 4,
-        init_rollouts: int = 1,
+        init_steps: int = WARMUP_STEPS,
     ) -> None:
         super().__init__(
             spec,
@@ -41,12 +41,12 @@ class RandomFeatures(FeatureDynamicsReward):
             learning_rate=learning_rate,
             epochs=epochs,
             minibatches=minibatches,
-            init_rollouts=init_rollouts,
+            init_steps=init_steps,
         )
 
 
 @register("rf-sound")
 class RandomFeaturesSound(RandomFeatures):
-    """RF whose forward model also hears the step's sound textures (supplement section C)."""
+    """RF whose forward model also hears the sound textures of the clip heard at ``s_t``."""
 
     uses_sound = True

@@ -8,6 +8,7 @@ from torch import nn
 from noisy_agents.errors import UserError
 from noisy_agents.rewards.base import EnvSpec, Transitions
 from noisy_agents.rewards.forward import (
+    WARMUP_STEPS,
     PredictionReward,
     RunningMeanStd,
     TFLeakyReLU,
@@ -72,7 +73,7 @@ class RND(PredictionReward):
         learning_rate: float = 1e-4,
         epochs: int = 4,
         minibatches: int = 4,
-        init_rollouts: int = 1,
+        init_steps: int = WARMUP_STEPS,
     ) -> None:
         super().__init__(
             spec,
@@ -81,7 +82,7 @@ class RND(PredictionReward):
             learning_rate=learning_rate,
             epochs=epochs,
             minibatches=minibatches,
-            init_rollouts=init_rollouts,
+            init_steps=init_steps,
         )
         if not 0.0 < predictor_proportion <= 1.0:
             raise UserError(f"predictor_proportion must be in (0, 1], got {predictor_proportion}")

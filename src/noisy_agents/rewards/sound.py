@@ -8,25 +8,35 @@ import torch
 
 from noisy_agents.rewards.base import EnvSpec, Transitions
 
+#: The clips of a transition: what its step produced, or what arrived with its observation.
+SOUND_CLIPS = ("sounds", "observation_sounds")
+
 
 class BatchSoundFeatures:
-    """Sound features (``noisy_agents.audio``) of ``batch.sounds``, cached in ``batch.derived``.
+    """Sound features (``noisy_agents.audio``) of one field of a batch's clips (``"sounds"``, the
+    clips the steps produced, or ``"observation_sounds"``, those heard before acting), cached
+    in ``batch.derived``.
 
     ``compute`` and ``update`` of one module see the same batch, so the features are computed
     once per rollout.
     """
 
-    def __init__(self, spec: EnvSpec, kind: str = "textures", **options: Any) -> None:
+    def __init__(
+        self, spec: EnvSpec, kind: str = "textures", clips: str = "sounds", **options: Any
+    ) -> None:
         from noisy_agents.audio import make_sound_features
 
+        if clips not in SOUND_CLIPS:
+            raise ValueError(f"clips must be one of {SOUND_CLIPS}, got '{clips}'")
         self.extractor = make_sound_features(kind, spec.sample_rate, **options)
         self.dim: int = self.extractor.dim
         self.feature_names: list[str] = list(self.extractor.feature_names)
-        self._key = f"sound_features/{kind}/{sorted(options.items())}"
+        self.clips = clips
+        self._key = f"sound_features/{clips}/{kind}/{sorted(options.items())}"
 
     def __call__(self, batch: Transitions) -> torch.Tensor:
-        """Float32 ``(N, dim)`` features of the clip each transition produced."""
+        """Float32 ``(N, dim)`` features of each transition's clip."""
         if self._key not in batch.derived:
-            features = self.extractor(batch.sounds.numpy())
+            features = self.extractor(getattr(batch, self.clips).numpy())
             batch.derived[self._key] = torch.from_numpy(features)
         return batch.derived[self._key]

@@ -4,65 +4,41 @@ from __future__ import annotations
 
 import torch
 
-from noisy_agents.errors import UserError
-from noisy_agents.rewards.aep import EventClassifier
-from noisy_agents.rewards.base import EnvSpec, Transitions
-from noisy_agents.rewards.forward import PredictionReward
+from noisy_agents.rewards.aep import AuditoryEventPrediction
+from noisy_agents.rewards.base import Transitions
 from noisy_agents.rewards.registry import register
 
 
 @register("sound-regression")
-class SoundRegression(PredictionReward):
-    """Predict the standardised sound textures of the clip a step produces from ``s_t`` and ``a_t``.
+class SoundRegression(AuditoryEventPrediction):
+    """AEP with a regression target: phase 2 predicts the sound features of the clip a step
+    produces, not its event class.
 
-    AEP's phase-2 network and training defaults with a regression head, so that the ablation
-    changes only what is predicted: ConvEncoder of ``s_t`` (frames scaled to [0, 1]) and a
-    2-layer MLP over ``[encoding, one-hot a_t]``, whose outputs are the sound features instead
-    of event-class logits. Targets are standardised by running mean and std (then clipped to
-    [-5, 5]) so every texture statistic weighs alike. Reward: squared error, mean over features.
+    Everything else is AEP's, so the ablation changes only what is predicted: the same phase 1
+    (novelty-driven collection, same budget), the same network over ``s_t`` and ``a_t`` (its
+    last layer has one output per feature instead of one per class), the same learning rate,
+    epochs and minibatches. Targets are the features in AEP's family-weighted space, frozen at
+    the end of phase 1, where K-means would define the classes: per-dimension scaling would let
+    189 nearly random envelope correlations dominate the error and turn the reward into noise.
+    Reward: the squared distance between prediction and target in that space. ``max_events`` is
+    not used.
     """
 
-    uses_sound = True
+    loss_name = "regression_loss"
 
-    def __init__(
-        self,
-        spec: EnvSpec,
-        device: torch.device,
-        seed: int = 0,
-        *,
-        encoder_dim: int = 256,
-        hidden_dim: int = 256,
-        learning_rate: float = 1e-4,
-        epochs: int = 1,
-        minibatches: int = 4,
-        init_rollouts: int = 1,
-    ) -> None:
-        super().__init__(
-            spec,
-            device,
-            seed,
-            learning_rate=learning_rate,
-            epochs=epochs,
-            minibatches=minibatches,
-            init_rollouts=init_rollouts,
-        )
-        if encoder_dim < 1 or hidden_dim < 1:
-            raise UserError(
-                f"encoder_dim and hidden_dim must be positive, got {encoder_dim}, {hidden_dim}"
-            )
-        with self.seeded():
-            regressor = EventClassifier(
-                spec.observation_shape[0], spec.num_actions, self.sound_dim, encoder_dim, hidden_dim
-            )
-        self._setup({"regressor": regressor})
+    def _define_targets(self, collected: torch.Tensor) -> None:
+        """Nothing to define: the targets are the features themselves."""
 
-    def _errors(self, batch: Transitions, rows: torch.Tensor) -> torch.Tensor:
-        images = self._to_device(batch.observations, rows)
-        prediction = self.networks["regressor"](images, self._to_device(batch.actions, rows))
-        return (prediction - self._sound(batch, rows)).square().mean(1)
+    def _num_outputs(self) -> int:
+        return self.sound_features.dim
 
-    def _rewards(self, batch: Transitions, rows: torch.Tensor) -> torch.Tensor:
-        return self._errors(batch, rows)
+    def _targets(self, features: torch.Tensor) -> torch.Tensor:
+        return self._standardise(features)
 
-    def _losses(self, batch: Transitions, rows: torch.Tensor) -> dict[str, torch.Tensor]:
-        return {"regression_loss": self._errors(batch, rows).mean()}
+    def _errors(self, outputs: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+        return (outputs - targets).square().sum(1)
+
+    def _rollout_metrics(
+        self, batch: Transitions, outputs: torch.Tensor, targets: torch.Tensor
+    ) -> dict[str, float]:
+        return {}

@@ -1,0 +1,222 @@
+"""A comparison's arms differ only in what their names say: phase switches, time limits, seeds,
+discounts, warm-ups and the ablations' inputs and targets."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, SyncVectorEnv
+from rollouts import record
+from test_aep import SPEC, synthetic_batch
+from test_trainer import TINY_AEP, tiny_config, train
+
+from noisy_agents.agent.trainer import Trainer, value_streams
+from noisy_agents.config import TrainConfig
+from noisy_agents.envs import env_seeds
+from noisy_agents.rewards import Transitions, make_reward
+from noisy_agents.rewards.aep import PREDICT
+from noisy_agents.rewards.forward import WARMUP_STEPS
+from noisy_agents.rewards.registry import reward_options
+from noisy_agents.runs import RunDirectory
+
+CPU = torch.device("cpu")
+
+
+# ----------------------------------------------------------------------- phase switch
+def test_phase_two_statistics_see_only_phase_two_rewards(tmp_path):
+    """AEP's phase 1 ends on the first rollout (64 steps); the normaliser of the two phase-2
+    rollouts must have seen their 2 x 64 rewards, not the switching rollout's novelty too."""
+    config = tiny_config(tmp_path, steps=192, reward_options=TINY_AEP)
+    trainer = Trainer(config, RunDirectory.create(config.run_dir, config))
+    trainer.train()
+    assert trainer.phase == PREDICT
+    assert trainer.normalizer.return_stats.count == 2 * 64
+
+
+# ------------------------------------------------------------------------ time limits
+class ThreeStepEnv(gym.Env):
+    """Reward 1 on each of 3 steps; the game ends on the time limit's last step (terminated and
+    truncated at once). The final image equals the first, so a wrong bootstrap from V(final)
+    turns the finite return 1 + g + g^2 into an infinite-horizon one."""
+
+    metadata = {"sound_sample_rate": 8000}
+
+    def __init__(self) -> None:
+        self.observation_space = spaces.Dict(
+            image=spaces.Box(0, 255, (4, 84, 84), np.uint8),
+            sound=spaces.Box(-1.0, 1.0, (64,), np.float32),
+        )
+        self.action_space = spaces.Discrete(2)
+        self.t = 0
+
+    def _obs(self) -> dict[str, np.ndarray]:
+        image = np.full((4, 84, 84), 80 * (self.t % 3), dtype=np.uint8)
+        return {"image": image, "sound": np.zeros(64, dtype=np.float32)}
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return self._obs(), {}
+
+    def step(self, action):
+        self.t += 1
+        over = self.t == 3
+        return self._obs(), 1.0, over, over, {}
+
+
+def test_game_over_on_the_time_limits_last_step_is_not_bootstrapped(tmp_path):
+    """SB3's ``test_infinite_horizon`` idea with the opposite case: V(s_0) must learn the finite
+    return 1 + 0.9 + 0.81 = 2.71, not 10 (what bootstrapping at every episode end gives)."""
+    envs = SyncVectorEnv(
+        [lambda: gym.wrappers.RecordEpisodeStatistics(ThreeStepEnv())] * 2,
+        autoreset_mode=AutoresetMode.SAME_STEP,
+    )
+    config = tiny_config(
+        tmp_path,
+        method="ppo",
+        steps=64 * 40,
+        gamma_ext=0.9,
+        learning_rate=1e-3,
+        clip_coef=10.0,  # no value clipping: the head may move as far as the targets say
+        update_epochs=4,
+    )
+    trainer = Trainer(config, RunDirectory.create(config.run_dir, config), envs=envs)
+    trainer.train()
+    start = torch.zeros((1, 4, 84, 84), dtype=torch.uint8)
+    with torch.no_grad():
+        value = trainer.policy.values(start)["ext"].item()
+    assert value == pytest.approx(2.71, abs=0.4)
+
+
+# ---------------------------------------------------------------------------- seeds
+def test_run_seeds_share_no_env_seed():
+    seeds = [set(env_seeds(seed, 8)) for seed in range(5)]
+    assert all(len(s) == 8 for s in seeds)
+    for i in range(5):
+        for j in range(i + 1, 5):
+            assert not seeds[i] & seeds[j]
+    assert env_seeds(3, 8) == env_seeds(3, 8)
+    assert not set(env_seeds(3, 8)) & set(env_seeds(3, 8, generation=1))
+
+
+# ------------------------------------------------------------------------ devices
+def test_checkpoint_holds_the_cuda_rng_and_resumes_on_another_device(tmp_path):
+    """A GPU run resumes on a CPU-only machine: the minibatch generator is a CPU one and the
+    CUDA generators' states travel in ``rng["cuda"]`` (empty where torch sees no GPU)."""
+    config = tiny_config(tmp_path, method="ppo", steps=128, device="auto", checkpoint_every=1)
+    run = train(config)
+    state = torch.load(run.checkpoints / "update_000001.pt", weights_only=True)
+    expected = torch.cuda.get_rng_state_all() if torch.cuda.is_available() else []
+    assert len(state["rng"]["cuda"]) == len(expected)
+    assert state["rng"]["generator"].shape == torch.Generator().get_state().shape
+    (run.checkpoints / "update_000001.pt").replace(run.latest_checkpoint)
+    on_cpu = TrainConfig(**{**config.to_dict(), "device": "cpu"})
+    Trainer(on_cpu, RunDirectory.open(run.path), resume=True).train()
+    assert [int(r["update"]) for r in run.metrics_log().rows()] == [1, 2]
+
+
+# ------------------------------------------------------------------------ discounts
+def test_plain_ppo_and_an_extrinsic_arm_share_the_extrinsic_stream():
+    config = TrainConfig(extrinsic=True)
+    plain = value_streams(config, make_reward("ppo", SPEC, CPU))
+    combined = value_streams(config, make_reward("aep", SPEC, CPU))
+    assert plain == tuple(s for s in combined if s.head == "ext")
+    assert plain[0].gamma == config.gamma_ext
+
+
+# ---------------------------------------------------------------------------- warm-up
+@pytest.mark.parametrize("name", ["icm", "rnd", "rf", "disagreement"])
+def test_baselines_warm_up_on_as_many_random_steps_as_aep_collects(name):
+    """About 10K random steps fit the statistics (as large-scale curiosity and RND), whatever
+    the number of envs, and that is AEP's phase-1 budget."""
+    assert (
+        reward_options(name)["init_steps"] == WARMUP_STEPS == reward_options("aep")["collect_steps"]
+    )
+    batch, spec = record("Frostbite", 32)
+    rollout = Transitions(  # 1,024 transitions, as many as an 8-env rollout
+        batch.observations.repeat(16, 1, 1, 1),
+        batch.actions.repeat(16),
+        batch.next_observations.repeat(16, 1, 1, 1),
+        batch.sounds.repeat(16, 1),
+        batch.num_envs,
+        batch.observation_sounds.repeat(16, 1),
+    )
+    module = make_reward(name, spec, CPU, feature_dim=32, hidden_dim=32)
+    warm_up_rollouts = 0
+    while module.random_actions:
+        module.update(rollout)
+        warm_up_rollouts += 1
+    assert warm_up_rollouts == 10
+
+
+# ------------------------------------------------------------------ sound baselines
+@pytest.mark.parametrize("name", ["icm-sound", "rf-sound", "disagreement-sound"])
+def test_forward_models_hear_the_clip_of_s_t_not_the_outcome(name):
+    """The clip an action produces arrives with s_{t+1}: it must not be the forward model's
+    input. Silencing it leaves the reward unchanged; silencing the clip heard at s_t does not."""
+    batch, spec = record("Frostbite", 32)
+    module = make_reward(name, spec, CPU, feature_dim=32, hidden_dim=32, init_steps=64)
+    module.update(batch)
+    module.update(batch)
+
+    def silenced(field: str) -> Transitions:
+        clips = {"sounds": batch.sounds, "observation_sounds": batch.observation_sounds}
+        clips[field] = torch.zeros_like(clips[field])
+        return Transitions(
+            batch.observations,
+            batch.actions,
+            batch.next_observations,
+            clips["sounds"],
+            batch.num_envs,
+            clips["observation_sounds"],
+        )
+
+    rewards = module.compute(batch)
+    assert torch.equal(module.compute(silenced("sounds")), rewards)
+    assert not torch.equal(module.compute(silenced("observation_sounds")), rewards)
+
+
+def test_observation_sounds_are_the_previous_clip_and_silence_after_a_reset():
+    batch, _ = record("Pong", 40, num_envs=2)  # Pong: a point ends no episode, but sounds
+    steps = len(batch) // 2
+    sounds = batch.sounds.reshape(steps, 2, -1)
+    heard = batch.observation_sounds.reshape(steps, 2, -1)
+    assert torch.equal(heard[1:], sounds[:-1])
+    assert not heard[0].any()  # the reset observation: no step produced it
+
+
+# -------------------------------------------------------------------- sound regression
+def test_sound_regression_is_aep_with_another_target():
+    assert reward_options("sound-regression") == reward_options("aep")
+    options = dict(collect_steps=256, encoder_dim=32, hidden_dim=32, learning_rate=1e-2)
+    aep = make_reward("aep", SPEC, CPU, **options)
+    regression = make_reward("sound-regression", SPEC, CPU, **options)
+    rng_a, rng_b = np.random.default_rng(0), np.random.default_rng(0)
+    for _ in range(2):  # the same phase 1: the same novelty, the same switch
+        a, b = synthetic_batch(rng_a), synthetic_batch(rng_b)
+        assert torch.equal(aep.compute(a), regression.compute(b))
+        aep.update(a)
+        regression.update(b)
+    assert aep.metrics()["phase"] == regression.metrics()["phase"] == PREDICT
+    torch.testing.assert_close(aep.event_scale, regression.event_scale)
+
+    # Targets live in AEP's family-weighted space: the reward is the squared distance there.
+    batch = synthetic_batch(rng_b)
+    rewards = regression.compute(batch)
+    features = regression.sound_features(batch)
+    with torch.no_grad():
+        prediction = regression.classifier(batch.observations, batch.actions)
+    target = (features - regression.event_mean) * regression.event_scale
+    expected = (prediction - target).square().sum(1)
+    torch.testing.assert_close(rewards, expected, rtol=1e-4, atol=1e-6)
+
+    first = rewards.mean().item()
+    for _ in range(6):
+        batch = synthetic_batch(rng_b)
+        last = regression.compute(batch).mean().item()
+        metrics = regression.update(batch)
+    assert "regression_loss" in metrics
+    assert last < 0.5 * first  # the sounds follow the actions: they become predictable
