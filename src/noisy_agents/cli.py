@@ -1,5 +1,5 @@
 """The ``noisy-agents`` command line: train, resume, evaluate, events, record, sweep, plot,
-report, bench."""
+report, bench, sounds."""
 
 from __future__ import annotations
 
@@ -285,6 +285,25 @@ def run_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_sounds(args: argparse.Namespace) -> int:
+    from noisy_agents.envs import resolve_env_name
+    from noisy_agents.experiments.sounds import analyse
+
+    for env in args.envs:
+        resolve_env_name(env)  # every name checked before anything is recorded
+    policy = None if args.policy == "random" else args.policy
+    if policy is not None:
+        from noisy_agents.runs import RunDirectory
+
+        RunDirectory.open(policy)
+    profiles = analyse(args.envs, args.out, args.steps, args.num_envs, args.seed, policy)
+    width = max(len(p.env) for p in profiles)
+    for p in profiles:
+        print(f"{p.env:<{width}}  {p.category:<13}  {p.reason}")
+    print(f"sound analysis: {Path(args.out) / 'sounds.md'} (and sounds.csv, per-env figures)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = ErrorLineParser(prog="noisy-agents", description=__doc__)
     parser.add_argument("--version", action="version", version=f"noisy-agents {__version__}")
@@ -354,6 +373,21 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--torch-threads", type=int, default=0, help="0: one per core")
     bench.add_argument("--out", help="also write the table (markdown) to this file")
     bench.set_defaults(run=run_bench)
+
+    sounds = commands.add_parser(
+        "sounds", help="what an env's sounds mean: event-, action-driven or background, from data"
+    )
+    sounds.add_argument("envs", nargs="+", metavar="ENV")
+    sounds.add_argument(
+        "--steps", type=positive_int, default=4096, help="agent steps per env, over all envs"
+    )
+    sounds.add_argument("--num-envs", type=positive_int, default=8)
+    sounds.add_argument("--seed", type=int, default=0)
+    sounds.add_argument(
+        "--policy", default="random", help="random (default), or a run directory to play"
+    )
+    sounds.add_argument("--out", default="sounds", help="output directory (default sounds/)")
+    sounds.set_defaults(run=run_sounds)
     return parser
 
 

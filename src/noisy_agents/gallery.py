@@ -28,8 +28,26 @@ def draw_event_gallery(run_dir: str | Path) -> Path:
             "and writes a checkpoint"
         )
     examples = np.load(examples_path)
-    frames, clips, events = examples["frames"], examples["clips"], examples["events"]
-    sample_rate = int(examples["sample_rate"])
+    return draw_gallery(
+        examples["frames"],
+        examples["clips"],
+        examples["events"],
+        int(examples["sample_rate"]),
+        f"Auditory events of {run.config().env}",
+        run.events / "gallery.png",
+    )
+
+
+def draw_gallery(
+    frames: np.ndarray,
+    clips: np.ndarray,
+    events: np.ndarray,
+    sample_rate: int,
+    title: str,
+    out: Path,
+) -> Path:
+    """A row per event class: up to four frames ``(n, 84, 84)`` whose step made a clip of the
+    class, and the spectrogram of its first clip ``(n, samples)``; writes ``out``."""
     classes = np.unique(events)
     figure, axes = plt.subplots(
         len(classes),
@@ -60,9 +78,8 @@ def draw_event_gallery(run_dir: str | Path) -> Path:
         axis.set_ylabel("kHz", fontsize=7)
         axis.tick_params(labelsize=6)
         axis.set_title(f"peak {np.abs(clip).max():.2f}", fontsize=8)
-    figure.suptitle(f"Auditory events of {run.config().env}", fontsize=11)
+    figure.suptitle(title, fontsize=11)
     figure.tight_layout(rect=(0, 0, 1, 1 - 0.4 / figure.get_figheight()))
-    out = run.events / "gallery.png"
     figure.savefig(out, dpi=100)
     plt.close(figure)
     return out

@@ -24,9 +24,11 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from sklearn.cluster import KMeans
+from sklearn.metrics import silhouette_score
 from torch import nn
 
 from noisy_agents.audio import RunningStandardizer
+from noisy_agents.errors import UserError
 from noisy_agents.rewards.base import EnvSpec, IntrinsicReward, Transitions
 from noisy_agents.rewards.networks import ConvEncoder
 from noisy_agents.rewards.registry import register
@@ -99,6 +101,50 @@ class SoundFeatureSpace:
 
     def mean(self) -> torch.Tensor:
         return self.standardizer.mean
+
+
+#: How AEP chooses K, the number of event classes (``event_count``).
+EVENT_COUNT_RULES = ("clusters", "silhouette")
+#: Clips the silhouette criterion scores (a uniform subsample: its cost grows with the square).
+SILHOUETTE_SAMPLE = 2048
+
+
+def event_classes(
+    features: np.ndarray,
+    online_clusters: int,
+    max_events: int,
+    seed: int,
+    rule: str = "clusters",
+) -> np.ndarray:
+    """AEP's event classes: K-means (k-means++) centres of phase 1's clips, ``(K, dim)``.
+
+    ``features`` are in the :class:`SoundFeatureSpace`. K is at most the number of online
+    clusters phase 1 opened, ``max_events`` and the number of distinct clips, and at least 2.
+    ``rule="clusters"`` takes that bound; ``rule="silhouette"`` the K in [2, bound] whose K-means
+    has the largest mean silhouette (on a subsample of :data:`SILHOUETTE_SAMPLE` clips), so that
+    one sound is not split into several classes.
+    """
+    if rule not in EVENT_COUNT_RULES:
+        raise ValueError(f"rule must be one of {EVENT_COUNT_RULES}, got '{rule}'")
+    distinct = len(np.unique(features.round(4), axis=0))
+    bound = max(1, min(max_events, max(2, online_clusters), distinct))
+
+    def fit(k: int, n_init: int = 4) -> KMeans:
+        return KMeans(n_clusters=k, init="k-means++", n_init=n_init, random_state=seed).fit(
+            features
+        )
+
+    if rule == "silhouette" and bound > 2:
+        # The search fits each K once; the chosen K is then fitted as the other rule fits.
+        rng = np.random.default_rng(seed)
+        sample = rng.choice(len(features), min(SILHOUETTE_SAMPLE, len(features)), replace=False)
+        scores = {}
+        for k in range(2, bound + 1):
+            labels = fit(k, n_init=1).labels_[sample]
+            if len(np.unique(labels)) > 1:
+                scores[k] = silhouette_score(features[sample], labels)
+        bound = max(scores, key=scores.get, default=bound)
+    return fit(bound).cluster_centers_
 
 
 class OnlineSoundClusters:
@@ -194,7 +240,9 @@ class AuditoryEventPrediction(IntrinsicReward):
         patience_steps: phase 1 ends early once the cluster count has not grown for this long.
         novelty_threshold: RMS distance (standardised features) beyond which a clip opens a cluster.
         max_clusters: cap on online clusters.
-        max_events: cap on K, the number of event classes (K = online clusters, within [2, cap]).
+        max_events: cap on K, the number of event classes (at most the online clusters, >= 2).
+        event_count: how K is chosen within that bound (:func:`event_classes`): ``"clusters"``
+            (the bound itself) or ``"silhouette"`` (the best-separated K-means).
         max_collected: bound on the features kept for K-means (reservoir sample).
         features: ``"textures"`` (McDermott-Simoncelli) or ``"spectrum"`` (log spectrum).
         encoder_dim, hidden_dim: widths of the event classifier.
@@ -220,6 +268,7 @@ class AuditoryEventPrediction(IntrinsicReward):
         novelty_threshold: float = 1.2,
         max_clusters: int = 64,
         max_events: int = 16,
+        event_count: str = "clusters",
         max_collected: int = 10_240,
         features: str = "textures",
         encoder_dim: int = 256,
@@ -232,6 +281,11 @@ class AuditoryEventPrediction(IntrinsicReward):
         self.collect_steps = collect_steps
         self.patience_steps = patience_steps
         self.max_events = max_events
+        if event_count not in EVENT_COUNT_RULES:
+            raise UserError(
+                f"event_count must be one of {', '.join(EVENT_COUNT_RULES)}, got '{event_count}'"
+            )
+        self.event_count = event_count
         self.encoder_dim, self.hidden_dim = encoder_dim, hidden_dim
         self.learning_rate, self.epochs, self.minibatches = learning_rate, epochs, minibatches
         self.sound_features = BatchSoundFeatures(spec, features)
@@ -316,12 +370,15 @@ class AuditoryEventPrediction(IntrinsicReward):
 
     # The four methods below are what phase 2 predicts; :class:`SoundRegression` overrides them.
     def _define_targets(self, collected: torch.Tensor) -> None:
-        """K-means (k-means++) on the collected clips; its centres are the event classes."""
-        data = collected.numpy()
-        distinct = len(np.unique(data.round(4), axis=0))
-        k = max(1, min(self.max_events, max(2, len(self.clusters.centres)), distinct))
-        kmeans = KMeans(n_clusters=k, init="k-means++", n_init=4, random_state=self.seed).fit(data)
-        self.event_centres = torch.from_numpy(kmeans.cluster_centers_).float()
+        """K-means on the collected clips; its centres are the event classes."""
+        centres = event_classes(
+            collected.numpy(),
+            len(self.clusters.centres),
+            self.max_events,
+            self.seed,
+            self.event_count,
+        )
+        self.event_centres = torch.from_numpy(centres).float()
 
     def _num_outputs(self) -> int:
         return len(self.event_centres)
