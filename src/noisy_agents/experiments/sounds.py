@@ -36,6 +36,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from gymnasium.vector import VectorEnv  # noqa: E402
 
 from noisy_agents.audio import make_sound_features  # noqa: E402
 from noisy_agents.envs import make  # noqa: E402
@@ -143,12 +144,25 @@ def record_sounds(
     seed: int = 0,
     policy_dir: str | Path | None = None,
 ) -> SoundRecording:
-    """Play ``steps`` agent steps (over all envs) with a uniform random policy, or with the
-    stochastic policy of the run in ``policy_dir``."""
+    """Play ``steps`` agent steps (over all envs) of ``env`` with a uniform random policy, or
+    with the stochastic policy of the run in ``policy_dir``."""
     if steps < num_envs:
         raise UserError(f"--steps must be at least the number of envs ({num_envs}), got {steps}")
-    envs = make(env, num_envs=num_envs, seed=seed)
+    return record_vector_env(make(env, num_envs=num_envs, seed=seed), env, steps, seed, policy_dir)
+
+
+def record_vector_env(
+    envs: VectorEnv,
+    name: str,
+    steps: int,
+    seed: int = 0,
+    policy_dir: str | Path | None = None,
+) -> SoundRecording:
+    """:func:`record_sounds` of any vector env that hears as :func:`noisy_agents.envs.make`'s
+    (``image`` and ``sound`` observations, autoreset SAME_STEP); it is closed after."""
+    num_envs = envs.num_envs
     num_actions = int(envs.single_action_space.n)
+    env = name
     policy = None
     if policy_dir is not None:
         from noisy_agents.evaluation import load_policy
@@ -244,6 +258,22 @@ def _mutual_information(actions: np.ndarray, flags: np.ndarray, num_actions: int
     return float((joint[nonzero] * np.log2(joint[nonzero] / outer[nonzero])).sum())
 
 
+def _action_information(
+    actions: np.ndarray, onset: np.ndarray, recording: SoundRecording, seed: int
+) -> tuple[float, float]:
+    """I(action; onset) beyond the mean of 20 permutations, as a fraction of the onset's
+    entropy; and the permutations' spread on that scale."""
+    actions, onset = actions.ravel(), onset.ravel()
+    mi = _mutual_information(actions, onset, recording.num_actions)
+    rng = np.random.default_rng(seed)
+    null = [
+        _mutual_information(actions, rng.permutation(onset), recording.num_actions)
+        for _ in range(20)
+    ]
+    entropy = max(_entropy(float(onset.mean())), 1e-12)
+    return float((mi - np.mean(null)) / entropy), float(np.std(null) / entropy)
+
+
 def _entropy(p: float) -> float:
     return 0.0 if p in (0.0, 1.0) else float(-p * math.log2(p) - (1 - p) * math.log2(1 - p))
 
@@ -282,18 +312,11 @@ def profile_sounds(
     share = onset[near_event].sum() / max(onset.sum(), 1)
     event_share = float((share - chance) / (1 - chance)) if chance < 1 else 0.0
 
-    # Onsets against actions: mutual information beyond a permutation null.
-    heard = _within_next(onset)
-    mi = _mutual_information(recording.actions.ravel(), heard.ravel(), recording.num_actions)
-    rng = np.random.default_rng(seed)
-    null = [
-        _mutual_information(
-            recording.actions.ravel(), rng.permutation(heard.ravel()), recording.num_actions
-        )
-        for _ in range(20)
-    ]
-    entropy = max(_entropy(float(heard.mean())), 1e-12)
-    action_information = float((mi - np.mean(null)) / entropy)
+    # Onsets against actions: an action's sound starts in its own step's clip or the next.
+    action_information, null_spread = max(
+        _action_information(recording.actions[: len(onset) - lag], onset[lag:], recording, seed)
+        for lag in (0, 1)
+    )
 
     labels, centres, classes = _event_classes(
         recording, features, online, levels, rewarded, ends, seed
@@ -309,7 +332,7 @@ def profile_sounds(
         life_loss_steps=int(ends.sum()),
         event_share=event_share,
         action_information=action_information,
-        action_information_null=float(np.std(null) / entropy),
+        action_information_null=null_spread,
         online_clusters=online,
         silhouette_classes=len(
             event_classes(features.reshape(steps, -1), online, MAX_EVENTS, seed, "silhouette")
