@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -276,3 +277,18 @@ def test_plot_and_report_of_handwritten_runs(tmp_path):
     assert (tmp_path / "out" / "report-curves.png").exists()
     with pytest.raises(UserError, match="no run directories"):
         load_runs([tmp_path / "out"])
+
+
+# ------------------------------------------------------------------ the committed record
+def test_committed_results_page_is_what_report_makes_of_the_committed_runs(tmp_path):
+    """docs/results.md is generated, never typed: regenerating it from results/ changes nothing
+    (commit a finished run together with the regenerated page)."""
+    root = Path(__file__).resolve().parents[1]
+    fresh = write_report(root / "results", tmp_path / "results.md", finished_only=True)
+    committed = (root / "docs" / "results.md").read_text()
+    assert fresh.read_text() == committed, (
+        "docs/results.md is stale: run 'noisy-agents report results --out docs/results.md "
+        "--finished'"
+    )
+    for image in re.findall(r"\]\(([^)]+\.png)\)", committed):
+        assert (root / "docs" / image).is_file(), image

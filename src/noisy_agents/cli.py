@@ -252,7 +252,8 @@ def run_plot(args: argparse.Namespace) -> int:
 def run_report(args: argparse.Namespace) -> int:
     from noisy_agents.experiments.report import write_report
 
-    print(f"report: {write_report(Path(args.sweep_dir), Path(args.out), args.metric)}")
+    path = write_report(Path(args.sweep_dir), Path(args.out), args.metric, args.finished)
+    print(f"report: {path}")
     return 0
 
 
@@ -358,6 +359,9 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("sweep_dir")
     report.add_argument("--out", required=True, help="markdown file")
     report.add_argument("--metric", choices=("mean", "max"), help="default: the sweep's own")
+    report.add_argument(
+        "--finished", action="store_true", help="only runs a sweep marked finished (a record)"
+    )
     report.set_defaults(run=run_report)
 
     bench = commands.add_parser(

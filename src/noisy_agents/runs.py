@@ -25,6 +25,9 @@ import torch
 from noisy_agents.config import TrainConfig
 from noisy_agents.errors import UserError
 
+#: The file a sweep writes into a run directory whose run trained to its last step.
+DONE_MARKER = "done"
+
 METRICS_COLUMNS = (
     "update",
     "global_step",
@@ -152,6 +155,11 @@ class RunDirectory:
                 f"checkpoint {path} is corrupt or not a noisy-agents checkpoint "
                 f"({type(exc).__name__}); delete it to fall back to an earlier one"
             ) from None
+
+
+def is_finished(run_dir: Path) -> bool:
+    """Whether a sweep marked the run finished (its :data:`DONE_MARKER` file)."""
+    return (run_dir / DONE_MARKER).is_file()
 
 
 def _atomic_torch_save(state: dict[str, Any], path: Path) -> None:

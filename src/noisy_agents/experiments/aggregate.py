@@ -17,7 +17,7 @@ import numpy as np
 
 from noisy_agents.config import TrainConfig
 from noisy_agents.errors import UserError
-from noisy_agents.runs import CsvLog, RunDirectory
+from noisy_agents.runs import CsvLog, RunDirectory, is_finished
 
 CURVE_KINDS = ("return", "intrinsic", "collisions")
 METRICS = ("mean", "max")
@@ -85,14 +85,25 @@ def load_run(path: Path) -> RunData:
     )
 
 
-def load_runs(paths: Iterable[Path]) -> list[RunData]:
-    """Every run directory at or below ``paths``; raises :class:`UserError` if there is none."""
+def load_runs(paths: Iterable[Path], finished_only: bool = False) -> list[RunData]:
+    """Every run directory at or below ``paths`` (with ``finished_only``, those a sweep marked
+    finished); raises :class:`UserError` if there is none."""
     paths = list(paths)
-    run_dirs = find_run_dirs(paths)
+    run_dirs = [p for p in find_run_dirs(paths) if is_finished(p) or not finished_only]
     if not run_dirs:
         where = ", ".join(str(p) for p in paths)
-        raise UserError(f"no run directories (config.json + metrics.csv) in {where}")
+        which = "finished run directories" if finished_only else "run directories"
+        raise UserError(f"no {which} (config.json + metrics.csv) in {where}")
     return [load_run(path) for path in run_dirs]
+
+
+def wall_seconds(run: RunData) -> float:
+    """The run's training time: each update's batch divided by its steps/s, summed."""
+    steps, sps = run.metrics.get("global_step"), run.metrics.get("sps")
+    if steps is None or sps is None or not len(steps):
+        return math.nan
+    batches = np.diff(np.concatenate([[0.0], steps]))
+    return float(np.nansum(batches / sps))
 
 
 def _columns(log: CsvLog) -> dict[str, np.ndarray]:

@@ -23,9 +23,8 @@ import ray
 from noisy_agents.config import TrainConfig
 from noisy_agents.errors import UserError
 from noisy_agents.experiments.spec import RunSpec, Sweep
-from noisy_agents.runs import RunDirectory
+from noisy_agents.runs import DONE_MARKER, RunDirectory
 
-DONE_MARKER = "done"
 ERROR_FILE = "error.txt"
 
 
