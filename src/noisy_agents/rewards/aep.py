@@ -329,7 +329,9 @@ class AuditoryEventPrediction(IntrinsicReward):
             if self.predicts_events and self._saturated():
                 self._end_collection()
             return {"clusters": float(len(self.clusters.centres))}
-        targets = batch.derived["aep/targets"]
+        targets = batch.derived.get("aep/targets")
+        if targets is None:  # compute saw this batch in pieces (a per-step loop): label it now
+            targets = self._targets(self.sound_features(batch))
         losses = []
         for _ in range(self.epochs):
             for index in batch.minibatches(len(batch) // self.minibatches, self.generator):

@@ -5,9 +5,11 @@ A trainer calls, once per rollout::
     rewards = module.compute(batch)   # (N,) float32, one per transition, before training on it
     metrics = module.update(batch)    # trains the module's own models on the same batch
 
-and checkpoints ``module.state_dict()``. ``module.random_actions`` asks the trainer to act
-uniformly at random for the next rollout (used by data-collection phases). Modelled on rllte's
-``compute(samples)``, with our names.
+and checkpoints ``module.state_dict()``. A loop that needs a reward every step may call
+``compute`` on each step's transitions and ``update`` on their concatenation every N steps
+(``noisy_agents.integrations.vector``); every module supports both. ``module.random_actions``
+asks the trainer to act uniformly at random for the next rollout (used by data-collection
+phases). Modelled on rllte's ``compute(samples)``, with our names.
 """
 
 from __future__ import annotations

@@ -1,0 +1,120 @@
+"""A Gymnasium vector wrapper that adds a registry method's intrinsic reward to every step."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from gymnasium.vector import VectorEnv, VectorWrapper
+
+from noisy_agents.agent.normalization import IntrinsicRewardNormalizer
+from noisy_agents.rewards import EnvSpec, Transitions, make_reward
+
+
+class IntrinsicRewardVectorWrapper(VectorWrapper):
+    """Each step's intrinsic reward, for loops that act step by step (DQN-style, or an agent of
+    one's own) on a vector env that hears (:func:`noisy_agents.envs.make`'s observations,
+    autoreset SAME_STEP).
+
+    Every step the module scores the step's transitions (``compute``); every ``learn_every``
+    steps it trains on the transitions since its last update (``update``). Rewards are
+    normalised as our trainer does (running std of the per-env discounted intrinsic return;
+    statistics restart when the module's reward changes kind, as AEP's phase switch), then
+    ``info["intrinsic_reward"]`` holds them, and the returned reward is ``int_coef`` times them
+    (``intrinsic_only``) or the extrinsic reward plus that. ``info["intrinsic_metrics"]`` holds
+    the module's losses on the steps it learned. :attr:`random_actions` says when the module
+    asks for uniformly random actions (a baseline's warm-up): the loop decides whether to obey.
+    """
+
+    def __init__(
+        self,
+        env: VectorEnv,
+        method: str = "aep",
+        learn_every: int = 128,
+        int_coef: float = 1.0,
+        intrinsic_only: bool = True,
+        gamma: float = 0.99,
+        seed: int = 0,
+        device: str = "cpu",
+        reward_options: dict[str, Any] | None = None,
+    ) -> None:
+        super().__init__(env)
+        if learn_every < 1:
+            raise ValueError(f"learn_every must be a positive integer, got {learn_every}")
+        image, sound = env.single_observation_space["image"], env.single_observation_space["sound"]
+        spec = EnvSpec(
+            tuple(image.shape),
+            int(env.single_action_space.n),
+            int(sound.shape[0]),
+            int(env.metadata["sound_sample_rate"]),
+        )
+        self.module = make_reward(
+            method, spec, torch.device(device), seed, **dict(reward_options or {})
+        )
+        self.learn_every = learn_every
+        self.int_coef = int_coef
+        self.intrinsic_only = intrinsic_only
+        self.gamma = gamma
+        self.normalizer = IntrinsicRewardNormalizer(env.num_envs, gamma)
+        self._phase = self.module.metrics().get("phase", 0.0)
+        self._pending: list[Transitions] = []
+        self._last_obs: dict[str, np.ndarray] | None = None
+
+    @property
+    def random_actions(self) -> bool:
+        return self.module.random_actions
+
+    def reset(self, **kwargs: Any):
+        obs, info = self.env.reset(**kwargs)
+        self._last_obs = {"image": obs["image"], "sound": np.zeros_like(obs["sound"])}
+        return obs, info
+
+    def step(self, actions):
+        if self._last_obs is None:
+            raise RuntimeError("call reset() before step()")
+        obs, reward, terminated, truncated, info = self.env.step(actions)
+        ended = np.logical_or(terminated, truncated)
+        next_images, sounds = obs["image"].copy(), obs["sound"].copy()
+        for e in np.flatnonzero(ended):
+            next_images[e] = info["final_obs"][e]["image"]
+            sounds[e] = info["final_obs"][e]["sound"]
+        step = Transitions(
+            observations=torch.from_numpy(self._last_obs["image"]),
+            actions=torch.as_tensor(np.asarray(actions), dtype=torch.long),
+            next_observations=torch.from_numpy(next_images),
+            sounds=torch.from_numpy(sounds),
+            num_envs=self.num_envs,
+            observation_sounds=torch.from_numpy(self._last_obs["sound"]),
+        )
+        raw = self.module.compute(step)
+        intrinsic = self.normalizer(raw[None])[0].numpy()
+        self._pending.append(step)
+        # The next observation arrived with this step's clip, or with silence after a reset.
+        heard = np.where(ended[:, None], 0.0, sounds).astype(np.float32)
+        self._last_obs = {"image": obs["image"], "sound": heard}
+
+        info = dict(info)
+        info["intrinsic_reward"] = intrinsic
+        if len(self._pending) >= self.learn_every:
+            info["intrinsic_metrics"] = self._learn()
+        extrinsic = np.asarray(reward, dtype=np.float64)
+        total = self.int_coef * intrinsic + (0.0 if self.intrinsic_only else extrinsic)
+        return obs, total, terminated, truncated, info
+
+    def _learn(self) -> dict[str, float]:
+        batch = Transitions(
+            observations=torch.cat([t.observations for t in self._pending]),
+            actions=torch.cat([t.actions for t in self._pending]),
+            next_observations=torch.cat([t.next_observations for t in self._pending]),
+            sounds=torch.cat([t.sounds for t in self._pending]),
+            num_envs=self.num_envs,
+            observation_sounds=torch.cat([t.observation_sounds for t in self._pending]),
+        )
+        self._pending = []
+        metrics = {**self.module.update(batch), **self.module.metrics()}
+        phase = self.module.metrics().get("phase", 0.0)
+        if phase != self._phase:
+            self._phase = phase
+            self.normalizer = IntrinsicRewardNormalizer(self.num_envs, self.gamma)
+        return metrics

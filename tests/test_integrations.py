@@ -1,0 +1,145 @@
+"""Our intrinsic rewards from other loops: Stable-Baselines3, a per-step vector wrapper, and the
+single-file CleanRL-style example; each trains end to end on a real game."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from stable_baselines3 import A2C, PPO
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+from noisy_agents.envs import make
+from noisy_agents.integrations.sb3 import HearingVecEnv, IntrinsicRewardCallback
+from noisy_agents.integrations.vector import IntrinsicRewardVectorWrapper
+from noisy_agents.rewards.aep import PREDICT
+
+TINY_AEP = {"collect_steps": 64, "encoder_dim": 32, "hidden_dim": 32}
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def tensorboard_tags(log_dir: Path) -> set[str]:
+    tags: set[str] = set()
+    for events in log_dir.rglob("events.out.tfevents.*"):
+        accumulator = EventAccumulator(str(events))
+        accumulator.Reload()
+        tags |= set(accumulator.Tags()["scalars"])
+    return tags
+
+
+def test_sb3_ppo_with_aep_reaches_phase_two_and_logs_to_tensorboard(tmp_path):
+    env = HearingVecEnv("Frostbite", num_envs=2, seed=0)
+    callback = IntrinsicRewardCallback("aep", reward_options=TINY_AEP)
+    model = PPO(
+        "CnnPolicy",
+        env,
+        n_steps=32,
+        batch_size=32,
+        n_epochs=1,
+        seed=0,
+        device="cpu",
+        tensorboard_log=str(tmp_path / "tb"),
+    )
+    model.learn(128, callback=callback)
+    assert callback.module.metrics()["phase"] == PREDICT  # phase 1 ended after 64 steps
+    rewards = model.rollout_buffer.rewards
+    assert np.isfinite(rewards).all() and rewards.std() > 0  # the normalised intrinsic reward
+    assert {"intrinsic/reward_mean", "intrinsic/phase", "intrinsic/n_events"} <= tensorboard_tags(
+        tmp_path / "tb"
+    )
+
+    # The module's state is saved with the model and comes back before training goes on.
+    model.save(tmp_path / "model.zip")
+    callback.save(tmp_path / "model.intrinsic.pt")
+    restored = IntrinsicRewardCallback("aep", reward_options=TINY_AEP)
+    restored.load(tmp_path / "model.intrinsic.pt")
+    again = PPO.load(tmp_path / "model.zip", env=env, device="cpu")
+    again.learn(64, callback=restored, reset_num_timesteps=False)
+    assert restored.module.metrics() == callback.module.metrics()
+    env.close()
+
+
+def test_sb3_a2c_with_rnd_adds_intrinsic_to_extrinsic_rewards():
+    env = HearingVecEnv("Pong", num_envs=2, seed=0, max_episode_steps=20)
+    callback = IntrinsicRewardCallback(
+        "rnd",
+        intrinsic_only=False,
+        int_coef=0.5,
+        reward_options={"init_steps": 16, "feature_dim": 32, "hidden_dim": 32},
+    )
+    model = A2C("CnnPolicy", env, n_steps=16, seed=0, device="cpu")
+    model.learn(96, callback=callback)
+    assert not callback.module.random_actions  # past its warm-up
+    assert len(model.ep_info_buffer) >= 2  # episodes of 20 steps reached SB3's monitor
+    assert np.isfinite(model.rollout_buffer.rewards).all()
+    env.close()
+
+
+def test_sb3_and_our_trainer_end_phase_one_at_the_same_step(tmp_path):
+    from test_trainer import tiny_config, train
+
+    ours = train(tiny_config(tmp_path, steps=128, reward_options=TINY_AEP)).metrics_log().rows()
+    phase_one_steps = 64 * sum(float(r["phase"]) != PREDICT for r in ours)
+    env = HearingVecEnv("Frostbite", num_envs=2, seed=0)
+    callback = IntrinsicRewardCallback("aep", reward_options=TINY_AEP)
+    model = PPO("CnnPolicy", env, n_steps=32, batch_size=32, n_epochs=1, seed=0, device="cpu")
+    model.learn(phase_one_steps, callback=callback)
+    assert phase_one_steps == 64 and callback.module.metrics()["phase"] == PREDICT
+    env.close()
+
+
+def test_vector_wrapper_gives_a_reward_every_step_and_learns_every_n():
+    envs = IntrinsicRewardVectorWrapper(
+        make("Frostbite", num_envs=2, seed=0),
+        method="rnd",
+        learn_every=8,
+        reward_options={"init_steps": 16, "feature_dim": 32, "hidden_dim": 32},
+    )
+    envs.reset(seed=0)
+    assert envs.random_actions  # RND's warm-up asks for random actions
+    learned, rewards = [], []
+    for step in range(1, 33):
+        _, reward, _, _, info = envs.step(envs.action_space.sample())
+        assert info["intrinsic_reward"].shape == (2,) and np.isfinite(reward).all()
+        rewards.append(reward)
+        if "intrinsic_metrics" in info:
+            learned.append(step)
+    assert learned == [8, 16, 24, 32]
+    assert not envs.random_actions
+    assert np.abs(np.stack(rewards[-8:])).sum() > 0  # past the warm-up the rewards are real
+    envs.close()
+
+
+def test_vector_wrapper_runs_aep_through_its_phase_switch():
+    envs = IntrinsicRewardVectorWrapper(
+        make("Frostbite", num_envs=2, seed=0), method="aep", learn_every=32, reward_options=TINY_AEP
+    )
+    envs.reset(seed=0)
+    for _ in range(64):
+        _, reward, *_ = envs.step(envs.action_space.sample())
+    assert envs.module.metrics()["phase"] == PREDICT and np.isfinite(reward).all()
+    envs.close()
+
+
+def test_cleanrl_style_example_trains(capsys):
+    spec = importlib.util.spec_from_file_location("ppo_aep", ROOT / "examples" / "ppo_aep.py")
+    example = importlib.util.module_from_spec(spec)
+    sys.modules["ppo_aep"] = example  # dataclasses resolve the module's annotations through it
+    spec.loader.exec_module(example)
+    assert len((ROOT / "examples" / "ppo_aep.py").read_text().splitlines()) < 300
+    args = example.Args(total_timesteps=128, num_envs=2, num_steps=32, update_epochs=1)
+    result = example.main(args)
+    assert result["global_step"] == 128
+    assert "update 2/2" in capsys.readouterr().out
