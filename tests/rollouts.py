@@ -9,14 +9,17 @@ from noisy_agents.envs import make
 from noisy_agents.rewards import EnvSpec, Transitions
 
 
-def record(game: str, steps: int, seed: int = 0, num_envs: int = 2) -> tuple[Transitions, EnvSpec]:
-    """``steps`` random-action steps of ``num_envs`` envs of ``game``, flattened time-major.
+def record(
+    game: str, steps: int, seed: int = 0, num_envs: int = 2, **options
+) -> tuple[Transitions, EnvSpec]:
+    """``steps`` random-action steps of ``num_envs`` envs of ``game`` (``options`` as
+    ``envs.make`` takes them), flattened time-major.
 
     At episode ends ``next_observations`` and ``sounds`` hold the true final observation, and
     ``observation_sounds`` is the clip that arrived with each observation, as the trainer gives
     them.
     """
-    envs = make(game, num_envs=num_envs, seed=seed)
+    envs = make(game, num_envs=num_envs, seed=seed, **options)
     rng = np.random.default_rng(seed)
     n_actions = int(envs.single_action_space.n)
     obs, _ = envs.reset()

@@ -162,3 +162,72 @@ def test_bad_options_are_user_errors(
 ) -> None:
     with pytest.raises(UserError):
         make_reward(name, game[1], CPU, **option)
+
+
+@pytest.mark.parametrize("name", ["rf", "disagreement-sound"])
+def test_fixed_features_reuse_the_next_rows_encoding(name: str) -> None:
+    """next_observations[i] is observations[i + num_envs] but at the rollout's last step and at
+    episode ends: the cache encodes only those again, and gives what encoding all would."""
+    batch, spec = record("Frostbite", 24, num_envs=3, max_episode_steps=10)
+    module = small(name, 0, spec)
+    module.update(batch)  # the warm-up fits the frame statistics
+    features, next_features = module._fixed_features(batch)
+    with torch.no_grad():
+        expected = module._encode_frames(batch.next_observations)
+        again = module._encode_frames(batch.observations)
+    torch.testing.assert_close(features, again, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(next_features, expected, rtol=1e-5, atol=1e-5)
+
+
+class StraightforwardRND(REWARDS["rnd"]):
+    """RND running its target on every minibatch, as written before the cache."""
+
+    def _losses(self, batch, rows):
+        frames, sound = self._inputs(batch, rows)
+        target = self.networks["target"](frames, sound)
+        errors = (self.networks["predictor"](frames, sound) - target).square().mean(1)
+        return {"predictor_loss": errors.mean()}
+
+
+class StraightforwardRF(REWARDS["rf"]):
+    """RF encoding every next observation, as written before the reuse of the next row's."""
+
+    def _fixed_features(self, batch):
+        key = self._cache_key
+        if key not in batch.derived:
+            with torch.no_grad():
+                batch.derived[key] = tuple(
+                    self._encode_frames(f) for f in (batch.observations, batch.next_observations)
+                )
+        return batch.derived[key]
+
+
+@pytest.mark.parametrize(
+    ("name", "reference"), [("rnd", StraightforwardRND), ("rf", StraightforwardRF)]
+)
+def test_optimised_modules_train_as_the_straightforward_ones(name, reference):
+    """Same rewards, and after an update the same weights up to float32 rounding (a small
+    fraction of how far the update moved them), on a real batch with episode ends."""
+    batch, spec = record("Frostbite", 24, num_envs=3, max_episode_steps=10)
+    modules = [small(name, 0, spec), reference(spec, CPU, 0, **SMALL, feature_dim=32)]
+    before = [p.detach().clone() for p in modules[0].networks.parameters()]
+    for module in modules:
+        module.update(batch)  # warm-up
+        module.update(batch)
+    fresh = [Transitions(*(getattr(batch, f) for f in FIELDS)) for _ in modules]
+    rewards = [module.compute(b) for module, b in zip(modules, fresh, strict=True)]
+    torch.testing.assert_close(rewards[0], rewards[1], rtol=1e-4, atol=1e-7)
+    pairs = list(zip(*(m.networks.parameters() for m in modules), strict=True))
+    moved = max((p - b).abs().max().item() for (p, _), b in zip(pairs, before, strict=True))
+    differ = max((p - q).abs().max().item() for p, q in pairs)
+    assert moved > 1e-4 and differ < 0.05 * moved
+
+
+FIELDS = (
+    "observations",
+    "actions",
+    "next_observations",
+    "sounds",
+    "num_envs",
+    "observation_sounds",
+)

@@ -391,19 +391,36 @@ class FeatureDynamicsReward(PredictionReward):
 
     def _fixed_features(self, batch: Transitions) -> tuple[torch.Tensor, torch.Tensor]:
         """Random features of the whole batch, computed once: ``compute`` and every epoch of
-        ``update`` see the same frozen encoder and statistics, and encoding dominates the cost."""
+        ``update`` see the same frozen encoder and statistics, and encoding dominates the cost.
+
+        ``next_observations[i]`` is ``observations[i + num_envs]`` (the same env's next row)
+        except at a rollout's last step and where an episode ended: only those are encoded
+        again, about one frame in 128 instead of every one.
+        """
         if self._cache_key not in batch.derived:
             with torch.no_grad():
-                batch.derived[self._cache_key] = tuple(
-                    torch.cat(
-                        [
-                            self._features(part.to(self.device))
-                            for part in frames.split(REWARD_CHUNK)
-                        ]
-                    )
-                    for frames in (batch.observations, batch.next_observations)
+                features = self._encode_frames(batch.observations)
+                shift = batch.num_envs
+                reused = torch.zeros(len(batch), dtype=torch.bool)
+                reused[:-shift] = (
+                    (batch.next_observations[:-shift] == batch.observations[shift:])
+                    .flatten(1)
+                    .all(1)
                 )
+                next_features = torch.empty_like(features)
+                on_device = reused.to(features.device)
+                next_features[on_device] = features[shift:][on_device[:-shift]]
+                if not reused.all():
+                    next_features[~on_device] = self._encode_frames(
+                        batch.next_observations[~reused]
+                    )
+                batch.derived[self._cache_key] = (features, next_features)
         return batch.derived[self._cache_key]
+
+    def _encode_frames(self, frames: torch.Tensor) -> torch.Tensor:
+        return torch.cat(
+            [self._features(part.to(self.device)) for part in frames.split(REWARD_CHUNK)]
+        )
 
     def _predictions(self, inputs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """Every forward model's prediction of the next features, ``(ensemble, n, feature_dim)``."""

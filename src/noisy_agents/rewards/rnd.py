@@ -8,6 +8,7 @@ from torch import nn
 from noisy_agents.errors import UserError
 from noisy_agents.rewards.base import EnvSpec, Transitions
 from noisy_agents.rewards.forward import (
+    REWARD_CHUNK,
     WARMUP_STEPS,
     PredictionReward,
     RunningMeanStd,
@@ -96,23 +97,49 @@ class RND(PredictionReward):
                 "predictor": orthogonal_init_(predictor),
             }
         self._setup(networks, fixed=("target",))
+        #: During an update: the batch, its standardised frames and the target's outputs.
+        self._training: tuple[Transitions, torch.Tensor, torch.Tensor] | None = None
 
     def _fit_statistics(self, batch: Transitions, warmup: bool) -> None:
         super()._fit_statistics(batch, warmup)
         self.statistics["frames"].update(batch.next_observations[:, -1:])
 
-    def _errors(self, batch: Transitions, rows: torch.Tensor) -> torch.Tensor:
+    def _inputs(self, batch: Transitions, rows: torch.Tensor) -> tuple[torch.Tensor, ...]:
         frames = self._to_device(batch.next_observations, rows)[:, -1:]
         frames = self.statistics["frames"].standardise(frames)
-        sound = self._sound(batch, rows) if self.uses_sound else None
+        return frames, self._sound(batch, rows) if self.uses_sound else None
+
+    def _rewards(self, batch: Transitions, rows: torch.Tensor) -> torch.Tensor:
+        frames, sound = self._inputs(batch, rows)
         target = self.networks["target"](frames, sound)
         return (self.networks["predictor"](frames, sound) - target).square().mean(1)
 
-    def _rewards(self, batch: Transitions, rows: torch.Tensor) -> torch.Tensor:
-        return self._errors(batch, rows)
+    def update(self, batch: Transitions) -> dict[str, float]:
+        try:
+            return super().update(batch)
+        finally:
+            self._training = None
+
+    def _training_inputs(self, batch: Transitions) -> tuple[torch.Tensor, torch.Tensor]:
+        """The batch's standardised frames and target outputs, computed once per update: the
+        statistics and the target are frozen while the predictor trains (every epoch would
+        otherwise run the target on every row again)."""
+        if self._training is None or self._training[0] is not batch:
+            parts = []
+            with torch.no_grad():
+                for rows in torch.arange(len(batch)).split(REWARD_CHUNK):
+                    frames, sound = self._inputs(batch, rows)
+                    parts.append((frames, self.networks["target"](frames, sound)))
+            frames, targets = (torch.cat(column) for column in zip(*parts, strict=True))
+            self._training = (batch, frames, targets)
+        return self._training[1], self._training[2]
 
     def _losses(self, batch: Transitions, rows: torch.Tensor) -> dict[str, torch.Tensor]:
-        errors = self._errors(batch, rows)
+        frames, targets = self._training_inputs(batch)
+        on_device = rows.to(frames.device)
+        sound = self._sound(batch, rows) if self.uses_sound else None
+        prediction = self.networks["predictor"](frames.index_select(0, on_device), sound)
+        errors = (prediction - targets.index_select(0, on_device)).square().mean(1)
         return {"predictor_loss": masked_mean(errors, self.predictor_proportion, self.generator)}
 
 
