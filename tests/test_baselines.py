@@ -202,8 +202,18 @@ class StraightforwardRF(REWARDS["rf"]):
         return batch.derived[key]
 
 
+class StraightforwardICM(REWARDS["icm"]):
+    """ICM encoding s_t and s_{t+1} of every row, as written before the reuse (on the same
+    env-contiguous minibatches)."""
+
+    def _trained_features(self, batch, rows):
+        frames = torch.cat([batch.observations[rows], batch.next_observations[rows]])
+        return self._features(frames).chunk(2)
+
+
 @pytest.mark.parametrize(
-    ("name", "reference"), [("rnd", StraightforwardRND), ("rf", StraightforwardRF)]
+    ("name", "reference"),
+    [("rnd", StraightforwardRND), ("rf", StraightforwardRF), ("icm", StraightforwardICM)],
 )
 def test_optimised_modules_train_as_the_straightforward_ones(name, reference):
     """Same rewards, and after an update the same weights up to float32 rounding (a small

@@ -72,6 +72,30 @@ class Transitions:
         order = torch.randperm(len(self), generator=generator)
         return list(order.split(batch_size))
 
+    def env_minibatches(self, count: int, generator: torch.Generator) -> list[torch.Tensor]:
+        """``count`` index tensors (fewer if there are fewer envs), each every step of a
+        shuffled group of envs, time-major: an env's consecutive steps stay together, so a
+        frame that is ``s_{t+1}`` of one row and ``s_t`` of the next is encoded once (the
+        minibatches of large-scale curiosity)."""
+        envs = torch.randperm(self.num_envs, generator=generator)
+        steps = torch.arange(len(self) // self.num_envs)[:, None] * self.num_envs
+        return [
+            (steps + group[None]).reshape(-1) for group in envs.tensor_split(count) if len(group)
+        ]
+
+    def next_is_following(self) -> torch.Tensor:
+        """Bool ``(N,)``: ``next_observations[i]`` is ``observations[i + num_envs]`` (the same
+        env's next row), as everywhere but at a rollout's last step and at episode ends."""
+        key = "next_is_following"
+        if key not in self.derived:
+            shift = self.num_envs
+            following = torch.zeros(len(self), dtype=torch.bool)
+            following[:-shift] = (
+                (self.next_observations[:-shift] == self.observations[shift:]).flatten(1).all(1)
+            )
+            self.derived[key] = following
+        return self.derived[key]
+
 
 class IntrinsicReward(ABC):
     """Base class of intrinsic rewards; subclasses are registered under their CLI name.

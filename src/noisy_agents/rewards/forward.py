@@ -158,6 +158,9 @@ class PredictionReward(IntrinsicReward):
     #: Which clip a listening module hears: ``"sounds"`` (what the step produced, arriving with
     #: ``s_{t+1}``) or ``"observation_sounds"`` (what arrived with ``s_t``).
     sound_clips: ClassVar[str] = "sounds"
+    #: Train on :meth:`Transitions.env_minibatches` (an env's steps together) instead of
+    #: shuffled rows.
+    env_minibatches: ClassVar[bool] = False
 
     def __init__(
         self,
@@ -262,7 +265,12 @@ class PredictionReward(IntrinsicReward):
         batch_size = math.ceil(len(batch) / self.minibatches)
         history: list[dict[str, torch.Tensor]] = []
         for _ in range(self.epochs):
-            for rows in batch.minibatches(batch_size, self.generator):
+            minibatches = (
+                batch.env_minibatches(self.minibatches, self.generator)
+                if self.env_minibatches
+                else batch.minibatches(batch_size, self.generator)
+            )
+            for rows in minibatches:
                 losses = self._losses(batch, rows)
                 self.optimizer.zero_grad(set_to_none=True)
                 sum(losses.values()).backward()
@@ -375,19 +383,44 @@ class FeatureDynamicsReward(PredictionReward):
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Features of ``s_t`` and ``s_{t+1}`` (with gradients) and the forward models' input."""
         if self.learns_features:
-            frames = torch.cat(
-                [
-                    self._to_device(batch.observations, rows),
-                    self._to_device(batch.next_observations, rows),
-                ]
-            )
-            features, next_features = self._features(frames).chunk(2)
+            features, next_features = self._trained_features(batch, rows)
         else:
             features, next_features = (f[rows] for f in self._fixed_features(batch))
         inputs = features.detach()
         if self.uses_sound:
             inputs = torch.cat([inputs, self._sound(batch, rows)], 1)
         return inputs, features, next_features
+
+    def _trained_features(
+        self, batch: Transitions, rows: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Features of ``rows``' ``s_t`` and ``s_{t+1}`` in one encoder pass, with gradients.
+
+        Where ``s_{t+1}`` is the ``s_t`` of another row of the minibatch (the same env's next
+        step: with :meth:`Transitions.env_minibatches`, all but an env's last step and episode
+        ends), its features are that row's: about one frame encoded per row instead of two.
+        """
+        n, shift = len(rows), batch.num_envs
+        position = torch.full((len(batch),), -1, dtype=torch.long)
+        position[rows] = torch.arange(n)
+        following = rows + shift
+        partner = torch.full((n,), -1, dtype=torch.long)
+        inside = following < len(batch)
+        partner[inside] = position[following[inside]]
+        reuse = (partner >= 0) & batch.next_is_following()[rows]
+        extra = rows[~reuse]
+        frames = torch.cat(
+            [
+                self._to_device(batch.observations, rows),
+                self._to_device(batch.next_observations, extra),
+            ]
+        )
+        encoded = self._features(frames)
+        features = encoded[:n]
+        order = torch.empty(n, dtype=torch.long)
+        order[reuse] = partner[reuse]
+        order[~reuse] = n + torch.arange(len(extra))
+        return features, encoded.index_select(0, order.to(encoded.device))
 
     def _fixed_features(self, batch: Transitions) -> tuple[torch.Tensor, torch.Tensor]:
         """Random features of the whole batch, computed once: ``compute`` and every epoch of
@@ -401,12 +434,7 @@ class FeatureDynamicsReward(PredictionReward):
             with torch.no_grad():
                 features = self._encode_frames(batch.observations)
                 shift = batch.num_envs
-                reused = torch.zeros(len(batch), dtype=torch.bool)
-                reused[:-shift] = (
-                    (batch.next_observations[:-shift] == batch.observations[shift:])
-                    .flatten(1)
-                    .all(1)
-                )
+                reused = batch.next_is_following()
                 next_features = torch.empty_like(features)
                 on_device = reused.to(features.device)
                 next_features[on_device] = features[shift:][on_device[:-shift]]

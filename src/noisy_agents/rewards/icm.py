@@ -23,6 +23,9 @@ class ICM(FeatureDynamicsReward):
     """
 
     learns_features = True
+    # Minibatches of whole envs, as large-scale curiosity: a trained encoder then encodes each
+    # frame once for s_t and s_{t+1} (rows of other envs would need a second pass).
+    env_minibatches = True
 
     def __init__(
         self,
