@@ -16,6 +16,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 from noisy_agents.envs import make
 from noisy_agents.integrations.sb3 import HearingVecEnv, IntrinsicRewardCallback
 from noisy_agents.integrations.vector import IntrinsicRewardVectorWrapper
+from noisy_agents.rewards import REWARDS
 from noisy_agents.rewards.aep import PREDICT
 
 TINY_AEP = {"collect_steps": 64, "encoder_dim": 32, "hidden_dim": 32}
@@ -143,3 +144,22 @@ def test_cleanrl_style_example_trains(capsys):
     result = example.main(args)
     assert result["global_step"] == 128
     assert "update 2/2" in capsys.readouterr().out
+
+
+SMALL_OPTIONS = {
+    "aep": TINY_AEP,
+    "aep-random-collection": TINY_AEP,
+    "sound-regression": TINY_AEP,
+    "sound-novelty": {"encoder_dim": 32, "hidden_dim": 32},
+}
+
+
+@pytest.mark.parametrize("method", sorted(m for m in REWARDS if m != "ppo"))
+def test_every_method_runs_through_the_sb3_callback(method):
+    options = SMALL_OPTIONS.get(method, {"init_steps": 32, "feature_dim": 32, "hidden_dim": 32})
+    env = HearingVecEnv("Frostbite", num_envs=2, seed=0)
+    callback = IntrinsicRewardCallback(method, reward_options=options)
+    model = PPO("CnnPolicy", env, n_steps=16, batch_size=32, n_epochs=1, seed=0, device="cpu")
+    model.learn(96, callback=callback)
+    assert np.isfinite(model.rollout_buffer.rewards).all()
+    env.close()

@@ -140,3 +140,15 @@ def test_bad_input_is_one_error_line(argv, message, capsys, tmp_path):
     error = capsys.readouterr().err.strip().splitlines()
     assert len(error) == 1 and error[0].startswith("error:") and message in error[0]
     assert not (tmp_path / "out").exists()
+
+
+def test_a_trained_runs_policy_can_play(tmp_path, capsys):
+    from test_trainer import tiny_config, train
+
+    run = train(tiny_config(tmp_path, env="Pong", method="ppo", steps=64))
+    out = tmp_path / "sounds"
+    argv = ["sounds", "Pong", "--policy", str(run.path), "--steps", "128", "--out", str(out)]
+    assert main([*argv, "--num-envs", "2"]) == 0
+    assert json.loads((out / "Pong.json").read_text())["policy"] == str(run.path)
+    assert main(["sounds", "Frostbite", "--policy", str(run.path), "--out", str(out)]) == 2
+    assert "acts in 6 actions, Frostbite has 18" in capsys.readouterr().err
