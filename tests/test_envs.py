@@ -2,6 +2,13 @@
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
@@ -222,3 +229,45 @@ def test_bad_vector_options():
         make("Pong", vectorization="threads")
     with pytest.raises(UserError, match="num_shards"):
         make("Pong", vectorization="shards", num_shards=0)
+
+
+def test_killing_the_main_process_ends_its_env_workers():
+    """kill -9 of a process with a sharded vector env leaves no worker behind (before, a worker
+    held both ends of its pipe and lived on, parented to init)."""
+    script = (
+        "import os, time\n"
+        "from noisy_agents.envs import make\n"
+        "envs = make('Pong', 2, vectorization='shards', num_shards=2)\n"
+        "print(envs._processes[0].pid, flush=True)\n"
+        "time.sleep(60)\n"
+    )
+    main = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    worker = int(main.stdout.readline())
+    assert _alive(worker)
+    main.kill()
+    main.wait()
+    deadline = time.monotonic() + 10
+    while _alive(worker) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _alive(worker)
+
+
+def _alive(pid: int) -> bool:
+    """Running or sleeping; a zombie (dead, waiting to be reaped) is not alive."""
+    try:
+        state = Path(f"/proc/{pid}/status").read_text()
+    except FileNotFoundError:
+        return False
+    return "State:\tZ" not in state
+
+
+def test_a_hung_worker_is_an_error_not_a_freeze():
+    envs = make("Pong", 2, vectorization="shards", num_shards=2)
+    envs.timeout = 1.0
+    os.kill(envs._processes[0].pid, signal.SIGSTOP)
+    try:
+        with pytest.raises(RuntimeError, match="no answer in 1 s"):
+            envs.step(np.zeros(2, dtype=np.int64))
+    finally:
+        os.kill(envs._processes[0].pid, signal.SIGCONT)
+        envs.close()

@@ -18,7 +18,10 @@ actions, the same episodes.
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import ctypes.util
 import multiprocessing
+import signal
 import traceback
 from collections.abc import Callable, Sequence
 from multiprocessing.connection import Connection
@@ -29,11 +32,30 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv
 from gymnasium.vector.utils import CloudpickleWrapper, batch_space
 
+#: Seconds a worker may take to answer before the run stops with an error instead of hanging.
+WORKER_TIMEOUT = 300.0
+
+
+def _die_with_parent() -> None:
+    """Ask Linux to send this process SIGTERM when its parent dies (even by ``kill -9``)."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass  # not Linux: the closed pipe end below still ends the worker at its next recv
+
 
 def _step_shard(
-    connection: Connection, env_fns: CloudpickleWrapper, autoreset_mode: AutoresetMode
+    connection: Connection,
+    parent_end: Connection,
+    env_fns: CloudpickleWrapper,
+    autoreset_mode: AutoresetMode,
 ) -> None:
     """Worker loop: build the shard, then answer ``(command, argument)`` messages."""
+    _die_with_parent()
+    # A forked worker inherits the main process's end of its pipe: closed here, the main
+    # process's death reaches the worker as end-of-file.
+    parent_end.close()
     envs = None
     try:
         envs = SyncVectorEnv(env_fns.fn, autoreset_mode=autoreset_mode, copy=False)
@@ -66,6 +88,7 @@ class ShardedVectorEnv(VectorEnv):
         num_shards: int,
         autoreset_mode: AutoresetMode = AutoresetMode.NEXT_STEP,
         context: str | None = None,
+        timeout: float = WORKER_TIMEOUT,
     ) -> None:
         if not 1 <= num_shards <= len(env_fns):
             raise ValueError(f"num_shards must be in [1, {len(env_fns)}], got {num_shards}")
@@ -78,20 +101,25 @@ class ShardedVectorEnv(VectorEnv):
             env_fns[: self.shard_sizes[0]], autoreset_mode=autoreset_mode, copy=False
         )
         ctx = multiprocessing.get_context(context)
+        self.timeout = timeout
         self._connections: list[Connection] = []
         self._processes: list[multiprocessing.process.BaseProcess] = []
-        for start, size in zip(self.shard_starts[1:], self.shard_sizes[1:], strict=True):
-            ours, theirs = ctx.Pipe()
-            fns = CloudpickleWrapper(list(env_fns[start : start + size]))
-            process = ctx.Process(
-                target=_step_shard, args=(theirs, fns, autoreset_mode), daemon=True
-            )
-            process.start()
-            theirs.close()
-            self._connections.append(ours)
-            self._processes.append(process)
-        for connection in self._connections:
-            self._receive(connection)
+        try:
+            for start, size in zip(self.shard_starts[1:], self.shard_sizes[1:], strict=True):
+                ours, theirs = ctx.Pipe()
+                fns = CloudpickleWrapper(list(env_fns[start : start + size]))
+                process = ctx.Process(
+                    target=_step_shard, args=(theirs, ours, fns, autoreset_mode), daemon=True
+                )
+                process.start()
+                theirs.close()
+                self._connections.append(ours)
+                self._processes.append(process)
+            for connection in self._connections:
+                self._receive(connection)
+        except BaseException:
+            self.close_extras()  # no worker outlives a failed construction
+            raise
 
         self.num_envs = len(env_fns)
         self.single_observation_space = self.local.single_observation_space
@@ -138,6 +166,7 @@ class ShardedVectorEnv(VectorEnv):
             process.join(timeout=5)
             if process.is_alive():
                 process.terminate()
+                process.join()  # reaped: no zombie
         for connection in self._connections:
             connection.close()
         self.local.close()
@@ -154,8 +183,12 @@ class ShardedVectorEnv(VectorEnv):
             for start, size in zip(self.shard_starts, self.shard_sizes, strict=True)
         ]
 
-    @staticmethod
-    def _receive(connection: Connection) -> Any:
+    def _receive(self, connection: Connection) -> Any:
+        if not connection.poll(self.timeout):
+            raise RuntimeError(
+                f"an env worker process gave no answer in {self.timeout:.0f} s; it hangs or is "
+                "stopped (resume the run from its last checkpoint)"
+            )
         try:
             status, payload = connection.recv()
         except EOFError:
