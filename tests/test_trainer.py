@@ -405,8 +405,11 @@ def test_missing_and_corrupt_run_directories(tmp_path, capsys):
     assert "does not exist" in error_line(capsys)
     run = train(tiny_config(tmp_path, env="Pong", method="ppo", steps=64))
     run.latest_checkpoint.write_bytes(b"not a checkpoint")
+    assert main(["evaluate", str(run.path), "--episodes", "1", "--max-steps", "50"]) == 0
+    assert "resuming from update_000001.pt" in capsys.readouterr().err  # the periodic one
+    (run.checkpoints / "update_000001.pt").write_bytes(b"nor this")
     assert main(["evaluate", str(run.path)]) == 2
-    assert "corrupt" in error_line(capsys)
+    assert "no readable checkpoint" in error_line(capsys)
     run.config_path.write_text("{ broken")
     assert main(["resume", str(run.path)]) == 2
     assert "not valid JSON" in error_line(capsys)
@@ -426,9 +429,14 @@ def test_checkpoint_from_another_config_is_refused(tmp_path, capsys):
 def nan_reward():
     @register("test-nan")
     class NanReward(IntrinsicReward):
+        """A NaN in its second rollout's rewards."""
+
+        calls = 0
+
         def compute(self, batch):
+            NanReward.calls += 1
             rewards = torch.zeros(len(batch))
-            rewards[3] = float("nan")
+            rewards[3] = float("nan") if NanReward.calls == 2 else 0.0
             return rewards
 
         def update(self, batch):
@@ -463,10 +471,11 @@ def test_nan_reward_stops_the_run_after_saving_a_checkpoint(tmp_path, capsys, na
     ]
     assert main(argv) == 2
     line = error_line(capsys)
-    assert (
-        "non-finite intrinsic reward from method 'test-nan'" in line and "checkpoint saved" in line
-    )
-    assert (tmp_path / "nan" / "checkpoints" / "latest.pt").exists()
+    assert "non-finite intrinsic reward from method 'test-nan' at update 2" in line
+    assert "latest.pt keeps update 1" in line
+    checkpoints = tmp_path / "nan" / "checkpoints"
+    assert torch.load(checkpoints / "latest.pt", weights_only=True)["update"] == 1
+    assert (checkpoints / "failure.pt").exists()
 
 
 SMALL_OPTIONS = {

@@ -27,17 +27,26 @@ AEP_METHODS = ("aep", "aep-random-collection", "sound-novelty")
 
 
 def parse_key_values(pairs: list[str], flag: str) -> dict[str, Any]:
-    """``["a=1", "b=x"]`` -> ``{"a": 1, "b": "x"}``; values are Python literals where they parse."""
+    """``["a=1", "b=x"]`` -> ``{"a": 1, "b": "x"}``; values are Python literals where they parse,
+    else floats where ``float`` reads them (``nan``, ``inf``), else strings."""
     values: dict[str, Any] = {}
     for pair in pairs:
         key, sep, raw = pair.partition("=")
         if not sep or not key:
             raise UserError(f"{flag} takes KEY=VALUE, got '{pair}'")
-        try:
-            values[key.replace("-", "_")] = ast.literal_eval(raw)
-        except (ValueError, SyntaxError):
-            values[key.replace("-", "_")] = raw
+        values[key.replace("-", "_")] = _literal(raw)
     return values
+
+
+def _literal(raw: str) -> Any:
+    try:
+        return ast.literal_eval(raw)
+    except (ValueError, SyntaxError):
+        pass
+    try:
+        return float(raw)
+    except ValueError:
+        return raw
 
 
 def positive_int(text: str) -> int:
@@ -153,17 +162,17 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from noisy_agents.agent.trainer import Trainer
-    from noisy_agents.envs import resolve_env_name
-    from noisy_agents.rewards import check_reward_options
+    from noisy_agents.agent.trainer import Trainer, preflight
     from noisy_agents.runs import RunDirectory
 
     config = config_from_args(args)
-    config.validate()
-    resolve_env_name(config.env)
-    check_reward_options(config.method, config.reward_options)
+    preflight(config)
+    note = config.steps_note()
+    if note:
+        print(f"note: {note}", file=sys.stderr)
     run = RunDirectory.create(config.run_dir, config)
     print(f"run directory: {run.path}")
+    # A run stopped before its first checkpoint leaves a directory this command starts afresh.
     Trainer(config, run).train()
     print(f"done: results in {run.path} (metrics.csv, episodes.csv, tb/, checkpoints/, events/)")
     return 0

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -16,7 +17,27 @@ from noisy_agents.errors import UserError
 
 #: Config keys that may differ between a checkpoint and the run that resumes it: they change where
 #: and how fast a run trains, not what it learns.
-RUNTIME_KEYS = ("run_dir", "progress", "torch_threads", "device", "vectorization")
+RUNTIME_KEYS = (
+    "run_dir",
+    "progress",
+    "torch_threads",
+    "device",
+    "vectorization",
+    "keep_checkpoints",
+)
+#: Float fields: (name, lowest, highest, whether the lowest is excluded).
+FLOAT_RANGES = (
+    ("learning_rate", 0.0, 1.0, True),
+    ("clip_coef", 0.0, math.inf, True),
+    ("ent_coef", 0.0, math.inf, False),
+    ("vf_coef", 0.0, math.inf, False),
+    ("max_grad_norm", 0.0, math.inf, True),
+    ("gae_lambda", 0.0, 1.0, False),
+    ("gamma", 0.0, 1.0, False),
+    ("gamma_ext", 0.0, 1.0, False),
+    ("ext_coef", 0.0, math.inf, False),
+    ("int_coef", 0.0, math.inf, False),
+)
 
 
 @dataclass
@@ -53,6 +74,7 @@ class TrainConfig:
     # Where and how.
     run_dir: str | None = None
     checkpoint_every: int = 50  #: updates between periodic checkpoints (latest.pt: every update)
+    keep_checkpoints: int = 5  #: periodic checkpoints kept (the newest); 0 keeps all
     device: str = "auto"
     torch_threads: int = 0  #: 0: one per core
     progress: bool = True
@@ -81,8 +103,27 @@ class TrainConfig:
                 raise UserError(
                     f"--{name.replace('_', '-')} must be a positive integer, got {value}"
                 )
-        if self.learning_rate <= 0:
-            raise UserError(f"--learning-rate must be positive, got {self.learning_rate}")
+        if not isinstance(self.seed, int) or not 0 <= self.seed < 2**32:
+            raise UserError(f"--seed must be an integer in [0, 2**32 - 1], got {self.seed}")
+        for name, low, high, low_open in FLOAT_RANGES:
+            value = getattr(self, name)
+            flag = f"--{name.replace('_', '-')}"
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise UserError(f"{flag} must be a number, got {value!r}")
+            if not math.isfinite(value):
+                raise UserError(f"{flag} must be a finite number, got {value}")
+            below = value <= low if low_open else value < low
+            if below or value > high:
+                opening = "(" if low_open else "["
+                raise UserError(f"{flag} must be in {opening}{low:g}, {high:g}], got {value}")
+        if self.vectorization not in ("sync", "async", "shards"):
+            raise UserError(
+                f"--vectorization must be sync, async or shards, got '{self.vectorization}'"
+            )
+        if not isinstance(self.keep_checkpoints, int) or self.keep_checkpoints < 0:
+            raise UserError(
+                f"--keep-checkpoints must be an integer >= 0, got {self.keep_checkpoints}"
+            )
         if self.batch_size % self.num_minibatches:
             raise UserError(
                 f"rollout_steps x num_envs ({self.batch_size}) must be divisible by "
@@ -92,6 +133,17 @@ class TrainConfig:
             raise UserError(f"--device must be auto, cpu or cuda, got '{self.device}'")
         if self.torch_threads < 0:
             raise UserError(f"--torch-threads must be >= 0, got {self.torch_threads}")
+
+    def steps_note(self) -> str | None:
+        """What runs when ``steps`` is not a whole number of batches (``None`` when it is)."""
+        trained = self.num_updates * self.batch_size
+        if trained == self.steps:
+            return None
+        return (
+            f"--steps {self.steps:,} is not a multiple of the batch ({self.rollout_steps} steps x "
+            f"{self.num_envs} envs = {self.batch_size:,}): the run trains {self.num_updates:,} "
+            f"updates, {trained:,} steps"
+        )
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

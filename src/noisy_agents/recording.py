@@ -101,7 +101,11 @@ def write_video(
             "-shortest",
             "-movflags",
             "+faststart",
-            str(path),
+            "-f",
+            "mp4",
+            # ffmpeg's file protocol and an absolute path: never read as an option ("-x") or
+            # another protocol ("pipe:1", "http://...").
+            f"file:{path.resolve()}",
         ]
         video = b"".join(np.ascontiguousarray(f).tobytes() for f in frames)
         try:

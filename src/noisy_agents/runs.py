@@ -13,8 +13,11 @@ Layout::
 from __future__ import annotations
 
 import csv
+import fcntl
+import io
 import math
 import os
+import sys
 import tempfile
 from collections.abc import Iterable
 from pathlib import Path
@@ -27,6 +30,12 @@ from noisy_agents.errors import UserError
 
 #: The file a sweep writes into a run directory whose run trained to its last step.
 DONE_MARKER = "done"
+#: Where a run that stopped on a failure (a NaN) leaves its state, beside the last good one.
+FAILURE_CHECKPOINT = "failure.pt"
+#: Held (``flock``) by the process that trains a run, so that no second one writes to it.
+LOCK_FILE = ".lock"
+#: Keys every training checkpoint has.
+CHECKPOINT_KEYS = {"config", "update", "global_step", "policy", "optimizer", "reward", "rng"}
 
 METRICS_COLUMNS = (
     "update",
@@ -52,10 +61,13 @@ class CsvLog:
         self.columns = list(dict.fromkeys([*header, *columns]))
 
     def rows(self) -> list[dict[str, str]]:
+        """The complete rows: a last line still being written (no newline yet) is left out."""
         if not self.path.exists():
             return []
-        with self.path.open(newline="") as handle:
-            return list(csv.DictReader(handle))
+        text = self.path.read_text()
+        if text and not text.endswith("\n"):
+            text = text[: text.rfind("\n") + 1]
+        return list(csv.DictReader(io.StringIO(text, newline="")))
 
     def append(self, row: dict[str, Any]) -> None:
         new = [key for key in row if key not in self.columns]
@@ -103,16 +115,57 @@ class RunDirectory:
 
     @classmethod
     def create(cls, path: str | Path, config: TrainConfig) -> RunDirectory:
+        """A new run directory at ``path``: a new or empty directory, or the directory of a run
+        that stopped before its first checkpoint (a failed start, which it starts afresh)."""
         run = cls(path)
-        if run.config_path.exists():
+        if run.path.exists() and not run.path.is_dir():
+            raise UserError(f"--run-dir {run.path} is a file; choose a directory")
+        if run.config_path.exists() and not run.failed_start():
             raise UserError(
                 f"{run.path} already holds a run; use 'noisy-agents resume {run.path}' or "
                 "choose another --run-dir"
             )
-        for directory in (run.path, run.checkpoints, run.events, run.tensorboard):
-            directory.mkdir(parents=True, exist_ok=True)
-        config.save(run.config_path)
+        if run.path.is_dir() and any(run.path.iterdir()) and not run.config_path.exists():
+            raise UserError(
+                f"--run-dir {run.path} is a directory with other files and no run; choose a new "
+                "or empty directory"
+            )
+        try:
+            for directory in (run.path, run.checkpoints, run.events, run.tensorboard):
+                directory.mkdir(parents=True, exist_ok=True)
+            for log in (run.path / "metrics.csv", run.path / "episodes.csv"):
+                log.unlink(missing_ok=True)  # a failed start's partial logs
+            config.save(run.config_path)
+        except OSError as exc:
+            raise UserError(f"cannot write the run directory {run.path}: {exc.strerror}") from None
         return run
+
+    def lock(self) -> Any:
+        """Hold this run directory for the calling process (an open file with an exclusive
+        ``flock``, released when it is closed or the process dies); raises :class:`UserError`
+        if another process holds it (two sweeps, or a sweep and a resume, on one run)."""
+        handle = open(self.path / LOCK_FILE, "a+")  # noqa: SIM115 - held for the run's life
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "another process"
+            handle.close()
+            raise UserError(
+                f"{self.path} is being written by {holder}; wait for it, or stop it first"
+            ) from None
+        handle.truncate(0)
+        handle.write(f"process {os.getpid()}\n")
+        handle.flush()
+        return handle
+
+    def failed_start(self) -> bool:
+        """A run directory whose run stopped before its first checkpoint."""
+        return (
+            self.config_path.exists()
+            and not self.latest_checkpoint.exists()
+            and not self.periodic_checkpoints()
+        )
 
     @classmethod
     def open(cls, path: str | Path) -> RunDirectory:
@@ -136,25 +189,80 @@ class RunDirectory:
     def latest_checkpoint(self) -> Path:
         return self.checkpoints / "latest.pt"
 
-    def save_checkpoint(self, state: dict[str, Any], update: int, periodic: bool) -> Path:
-        """Write ``latest.pt`` (and ``update_<N>.pt`` if periodic) atomically (temp + rename)."""
-        _atomic_torch_save(state, self.latest_checkpoint)
-        if periodic:
-            _atomic_torch_save(state, self.checkpoints / f"update_{update:06d}.pt")
+    def save_checkpoint(
+        self, state: dict[str, Any], update: int, periodic: bool, keep: int = 0
+    ) -> Path:
+        """Write ``latest.pt`` (and ``update_<N>.pt`` if periodic) atomically (temp + rename);
+        keep the newest ``keep`` periodic checkpoints (0: all)."""
+        try:
+            _atomic_torch_save(state, self.latest_checkpoint)
+            if periodic:
+                _atomic_torch_save(state, self.checkpoints / f"update_{update:06d}.pt")
+        except OSError as exc:
+            raise UserError(
+                f"cannot write a checkpoint in {self.checkpoints} ({exc.strerror}); the last "
+                "one written is intact: free space, then 'noisy-agents resume'"
+            ) from None
+        if keep:
+            for old in self.periodic_checkpoints()[:-keep]:
+                old.unlink(missing_ok=True)
         return self.latest_checkpoint
 
+    def save_failure(self, state: dict[str, Any]) -> Path:
+        """The state at a failure (say a NaN), for debugging; ``latest.pt`` stays the last good."""
+        path = self.checkpoints / FAILURE_CHECKPOINT
+        _atomic_torch_save(state, path)
+        return path
+
+    def periodic_checkpoints(self) -> list[Path]:
+        """``update_<N>.pt`` files, oldest first."""
+        return sorted(self.checkpoints.glob("update_*.pt"))
+
     def load_checkpoint(self, path: Path | None = None) -> dict[str, Any]:
-        """Load a checkpoint without running any code from it (``weights_only=True``)."""
-        path = path or self.latest_checkpoint
-        if not path.exists():
-            raise UserError(f"no checkpoint at {path}; the run saved none yet, start it again")
-        try:
-            return torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as exc:  # noqa: BLE001 - any unreadable file is the same user error
+        """Load a checkpoint without running any code from it (``weights_only=True``).
+
+        Without ``path``: ``latest.pt``, or if that is unreadable the newest readable
+        ``update_<N>.pt`` (with a warning on stderr).
+        """
+        if path is not None:
+            return _load(path)
+        if not self.latest_checkpoint.exists() and not self.periodic_checkpoints():
             raise UserError(
-                f"checkpoint {path} is corrupt or not a noisy-agents checkpoint "
-                f"({type(exc).__name__}); delete it to fall back to an earlier one"
-            ) from None
+                f"no checkpoint in {self.checkpoints}; the run saved none yet, start it again "
+                "with the same 'noisy-agents train' command"
+            )
+        candidates = [self.latest_checkpoint, *reversed(self.periodic_checkpoints())]
+        problems = []
+        for candidate in candidates:
+            if not candidate.exists():
+                continue
+            try:
+                state = _load(candidate)
+            except UserError as exc:
+                problems.append(str(exc))
+                continue
+            if candidate != self.latest_checkpoint:
+                print(
+                    f"warning: {self.latest_checkpoint.name} is unreadable; resuming from "
+                    f"{candidate.name}",
+                    file=sys.stderr,
+                )
+            return state
+        raise UserError(f"no readable checkpoint in {self.checkpoints}: {problems[0]}")
+
+
+def _load(path: Path) -> dict[str, Any]:
+    if not path.exists():
+        raise UserError(f"no checkpoint at {path}")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - any unreadable file is the same user error
+        raise UserError(
+            f"checkpoint {path} is corrupt or not a noisy-agents checkpoint ({type(exc).__name__})"
+        ) from None
+    if not isinstance(state, dict) or not set(state) >= CHECKPOINT_KEYS:
+        raise UserError(f"checkpoint {path} is not a noisy-agents training checkpoint")
+    return state
 
 
 def is_finished(run_dir: Path) -> bool:

@@ -25,7 +25,13 @@ from noisy_agents.agent.normalization import IntrinsicRewardNormalizer
 from noisy_agents.agent.ppo import PPOSettings, ValueStream, gae, ppo_update
 from noisy_agents.agent.rollout import Rollout
 from noisy_agents.config import TrainConfig
-from noisy_agents.envs import available_cores, env_seeds, make, resolve_env_name
+from noisy_agents.envs import (
+    available_cores,
+    env_seeds,
+    make,
+    make_single_env,
+    resolve_env_name,
+)
 from noisy_agents.errors import UserError
 from noisy_agents.rewards import EnvSpec, IntrinsicReward, Transitions, make_reward
 from noisy_agents.runs import RunDirectory
@@ -46,6 +52,25 @@ def select_device(name: str) -> torch.device:
             "--device cuda was asked for but torch sees no CUDA device; use --device cpu"
         )
     return torch.device(name)
+
+
+def preflight(config: TrainConfig) -> None:
+    """Everything a run needs, checked before anything is created or started: the config's
+    values, the device, the env and its options (one env is built and closed), the method and
+    its options (built once on the CPU and dropped). Raises :class:`UserError`."""
+    config.validate()
+    select_device(config.device)
+    env = make_single_env(config.env, **config.env_options)
+    try:
+        spec = EnvSpec(
+            observation_shape=tuple(env.observation_space["image"].shape),
+            num_actions=int(env.action_space.n),
+            sound_samples=int(env.observation_space["sound"].shape[0]),
+            sample_rate=int(env.metadata["sound_sample_rate"]),
+        )
+    finally:
+        env.close()
+    make_reward(config.method, spec, torch.device("cpu"), config.seed, **config.reward_options)
 
 
 def value_streams(config: TrainConfig, reward: IntrinsicReward) -> tuple[ValueStream, ...]:
@@ -79,6 +104,7 @@ class Trainer:
         config.validate()
         self.config = config
         self.run = run
+        self._lock = run.lock()
         self.device = select_device(config.device)
         cores = config.torch_threads or available_cores()
         torch.set_num_threads(cores)
@@ -147,7 +173,8 @@ class Trainer:
             # Rows written after the checkpoint would be duplicated by the resumed updates.
             self.metrics_log.keep_rows(lambda row: int(row["update"]) <= self.update)
             self.episodes_log.keep_rows(lambda row: int(row["global_step"]) <= self.global_step)
-        self.writer = SummaryWriter(str(run.tensorboard), purge_step=self.update + 1)
+        # Scalars are logged at global_step: a resumed run drops what came after its checkpoint.
+        self.writer = SummaryWriter(str(run.tensorboard), purge_step=self.global_step + 1)
 
     # ----------------------------------------------------------------------------- the loop
     def train(self) -> Path:
@@ -250,7 +277,9 @@ class Trainer:
                 periodic = (
                     self.update % config.checkpoint_every == 0 or self.update == config.num_updates
                 )
-                self.run.save_checkpoint(self._state(), self.update, periodic)
+                self.run.save_checkpoint(
+                    self._state(), self.update, periodic, config.keep_checkpoints
+                )
                 if periodic:
                     self.reward.save_artifacts(self.run.events)
                 progress.update(T * E)
@@ -258,14 +287,18 @@ class Trainer:
                     self._progress_fields(steps_per_second, module_metrics), refresh=False
                 )
         except (NonFiniteError, FloatingPointError) as exc:
-            path = self.run.save_checkpoint(self._state(), self.update, periodic=False)
+            # The reward module or PPO may have stepped on the bad values: latest.pt keeps the
+            # last good state, and the bad one goes beside it for debugging.
+            path = self.run.save_failure(self._state())
             raise NonFiniteError(
-                f"{exc} at update {self.update + 1}; checkpoint saved to {path}"
+                f"{exc} at update {self.update + 1}; the state is saved to {path}, and "
+                f"{self.run.latest_checkpoint.name} keeps update {self.update}"
             ) from None
         finally:
             progress.close()
             self.writer.close()
             self.envs.close()
+            self._lock.close()
         return self.run.path
 
     # ------------------------------------------------------------------------- the pieces

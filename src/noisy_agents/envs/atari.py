@@ -23,6 +23,8 @@ import numpy as np
 from ale_py.env import AtariEnv
 from gymnasium import spaces
 
+from noisy_agents.errors import UserError
+
 ATARI_SAMPLE_RATE = 31_400
 SAMPLES_PER_FRAME = 512
 IMAGE_SIZE = 84
@@ -154,6 +156,13 @@ def make_atari_env(
         full_action_space: use all 18 actions instead of the game's minimal set.
         render_mode: ``"rgb_array"`` for colour frames from ``render()`` (videos).
     """
+    for name, value in (("frame_skip", frame_skip), ("max_episode_steps", max_episode_steps)):
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise UserError(f"env option {name} must be a positive integer, got {value!r}")
+    if not isinstance(noop_max, int) or isinstance(noop_max, bool) or noop_max < 0:
+        raise UserError(f"env option noop_max must be an integer >= 0, got {noop_max!r}")
+    if isinstance(sticky_actions, bool) or not 0.0 <= sticky_actions <= 1.0:
+        raise UserError(f"env option sticky_actions must be in [0, 1], got {sticky_actions!r}")
     env: gym.Env = AtariEnv(
         game=game,
         obs_type="grayscale",

@@ -204,6 +204,7 @@ def parse_sweep(document: Any, source: str, default_name: str) -> Sweep:
                     raise fail(key, f"bad value ({exc})") from None
                 runs.append(RunSpec(f"{env}/{method}/seed{seed}", config))
     name = document.get("name", default_name)
+    check_path_name(str(name), lambda message: fail("name", message))
     return Sweep(str(name), str(document.get("description", "")), metric, tuple(runs), source)
 
 
@@ -213,7 +214,16 @@ def _names(document: dict[str, Any], key: str, fail: Any) -> list[str]:
         raise fail(key, "must be a non-empty list of names")
     if len(set(values)) != len(values):
         raise fail(key, "lists a name twice")
+    for value in values:
+        check_path_name(value, lambda message: fail(key, message))
     return values
+
+
+def check_path_name(name: str, fail: Any) -> None:
+    """``name`` becomes a directory name: no separators, no ``..``, nothing absolute, so a sweep
+    never writes outside its ``--out``. ``fail(message)`` returns the error to raise."""
+    if not name or name in (".", "..") or any(c in name for c in "/\\\0") or ":" in name:
+        raise fail(f"'{name}' cannot name a directory (no path separators, '..' or ':')")
 
 
 def _seeds(document: dict[str, Any], fail: Any) -> list[int]:

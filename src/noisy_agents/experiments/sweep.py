@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import math
 import os
 import re
 import socket
@@ -92,7 +93,7 @@ def train_run(name: str, config: TrainConfig, run_dir: Path) -> RunResult:
             if (run_dir / DONE_MARKER).exists():
                 steps = _marked_steps(run_dir)
                 return RunResult(name, "skipped", steps, time.perf_counter() - start)
-            has_checkpoint = run.latest_checkpoint.exists()
+            has_checkpoint = not run.failed_start()
             if not has_checkpoint:
                 # It stopped before its first checkpoint: start over, without its partial logs.
                 for log in (run.metrics_log(), run.episodes_log()):
@@ -169,8 +170,8 @@ def run_sweep(
     """
     if cpus_per_run < 1:
         raise UserError(f"--cpus-per-run must be at least 1, got {cpus_per_run}")
-    if gpus_per_run < 0:
-        raise UserError(f"--gpus-per-run must be >= 0, got {gpus_per_run}")
+    if not math.isfinite(gpus_per_run) or gpus_per_run < 0:
+        raise UserError(f"--gpus-per-run must be a finite number >= 0, got {gpus_per_run}")
     if max_parallel is not None and max_parallel < 1:
         raise UserError(f"--max-parallel must be at least 1, got {max_parallel}")
     out_dir = out_dir.resolve()  # Ray workers need not share the driver's working directory

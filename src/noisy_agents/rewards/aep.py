@@ -27,7 +27,7 @@ from sklearn.cluster import KMeans
 from sklearn.metrics import silhouette_score
 from torch import nn
 
-from noisy_agents.audio import RunningStandardizer
+from noisy_agents.audio import SOUND_FEATURES, RunningStandardizer
 from noisy_agents.errors import UserError
 from noisy_agents.rewards.base import EnvSpec, IntrinsicReward, Transitions
 from noisy_agents.rewards.networks import ConvEncoder
@@ -278,6 +278,30 @@ class AuditoryEventPrediction(IntrinsicReward):
         minibatches: int = 4,
     ) -> None:
         super().__init__(spec, device, seed)
+        for option, value in (
+            ("collect_steps", collect_steps),
+            ("patience_steps", patience_steps),
+            ("max_clusters", max_clusters),
+            ("max_collected", max_collected),
+            ("encoder_dim", encoder_dim),
+            ("hidden_dim", hidden_dim),
+            ("epochs", epochs),
+            ("minibatches", minibatches),
+        ):
+            if value < 1:
+                raise UserError(f"{option} must be a positive integer, got {value}")
+        if max_events < 2:
+            raise UserError(
+                f"max_events must be at least 2 (events to tell apart), got {max_events}"
+            )
+        if not novelty_threshold > 0:
+            raise UserError(f"novelty_threshold must be positive, got {novelty_threshold}")
+        if not learning_rate > 0:
+            raise UserError(f"learning_rate must be positive, got {learning_rate}")
+        if features not in SOUND_FEATURES:
+            raise UserError(
+                f"features must be one of {', '.join(SOUND_FEATURES)}, got '{features}'"
+            )
         self.collect_steps = collect_steps
         self.patience_steps = patience_steps
         self.max_events = max_events

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import difflib
 import inspect
+import math
 from collections.abc import Callable
 from typing import Any, TypeVar
 
@@ -62,7 +63,9 @@ def make_reward(
 
 
 def check_reward_options(name: str, options: dict[str, Any]) -> None:
-    """Raise :class:`UserError` if ``name`` is unknown or ``options`` has a key it does not take."""
+    """Raise :class:`UserError` if ``name`` is unknown, ``options`` has a key it does not take,
+    or a value of another type than the option's default (an int where a float is expected is
+    fine; floats must be finite). Ranges are each method's own checks, at construction."""
     allowed = reward_options(name)
     unknown = sorted(set(options) - set(allowed))
     if unknown:
@@ -70,3 +73,16 @@ def check_reward_options(name: str, options: dict[str, Any]) -> None:
             f"method '{name}' has no option {', '.join(unknown)}; "
             f"its options are: {', '.join(allowed) or 'none'}"
         )
+    for key, value in options.items():
+        default = allowed[key]
+        expected = type(default)
+        fits = isinstance(value, expected) and isinstance(value, bool) == isinstance(default, bool)
+        if expected is float and isinstance(value, int) and not isinstance(value, bool):
+            fits = True
+        if not fits:
+            raise UserError(
+                f"option {key} of method '{name}' takes a {expected.__name__} "
+                f"(default {default!r}), got {value!r}"
+            )
+        if isinstance(value, float) and not math.isfinite(value):
+            raise UserError(f"option {key} of method '{name}' must be finite, got {value}")

@@ -1,0 +1,173 @@
+"""Bad input is one error line before anything is created; faults lose no run and leave no
+process: checkpoints, TensorBoard after resume, locks, env workers, half-written logs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+from test_trainer import error_line, tiny_config, train
+
+from noisy_agents.agent.trainer import Trainer
+from noisy_agents.cli import main
+from noisy_agents.config import TrainConfig
+from noisy_agents.errors import UserError
+from noisy_agents.recording import write_video
+from noisy_agents.runs import CsvLog, RunDirectory
+
+SMALL = ["--env", "Pong", "--num-envs", "2", "--rollout-steps", "32", "--no-progress"]
+
+BAD_TRAIN_INPUTS = [
+    (["--seed", "-1"], "--seed must be an integer in [0, 2**32 - 1]"),
+    (["--seed", str(2**32)], "--seed must be an integer in [0, 2**32 - 1]"),
+    (["--learning-rate", "nan"], "--learning-rate must be a finite number"),
+    (["--learning-rate", "inf"], "--learning-rate must be a finite number"),
+    (["--learning-rate", "-1"], "--learning-rate must be in (0, 1]"),
+    (["--torch-threads", "-1"], "--torch-threads must be >= 0"),
+    (["--env-option", "noop_max=-1"], "noop_max must be an integer >= 0"),
+    (["--env-option", "sticky_actions=1.5"], "sticky_actions must be in [0, 1]"),
+    (["--env-option", "frame_skip=0"], "frame_skip must be a positive integer"),
+    (["--env-option", "max_episode_steps=0"], "max_episode_steps must be a positive integer"),
+    (["--env-option", "bogus=1"], "bad option for environment"),
+    (["--reward-option", "minibatches=0"], "minibatches must be a positive integer"),
+    (["--reward-option", "minibatches=2.5"], "option minibatches of method 'aep' takes a int"),
+    (["--reward-option", "novelty_threshold=nan"], "must be finite"),
+    (["--reward-option", "learning_rate=fast"], "option learning_rate of method 'aep' takes a"),
+    (["--reward-option", "features=wave"], "features must be one of"),
+    (["--reward-option", "event_count=elbow"], "event_count must be one of"),
+    (["--reward-option", "max_events=1"], "max_events must be at least 2"),
+    (["--aep-threshold", "-1"], "novelty_threshold must be positive"),
+    (["--method", "rnd", "--reward-option", "predictor_proportion=2.0"], "predictor_proportion"),
+    (["--method", "rnd", "--reward-option", "init_steps=0"], "init_steps must be a positive"),
+    (["--method", "icm", "--reward-option", "feature_dim=0"], "feature_dim and hidden_dim"),
+    (["--method", "ppo", "--reward-option", "epochs=2"], "method 'ppo' has no option epochs"),
+    (["--env", "Frostbyte"], "unknown environment 'Frostbyte'"),
+    (["--num-envs", "3", "--rollout-steps", "5"], "must be divisible by num_minibatches"),
+]
+if not torch.cuda.is_available():
+    BAD_TRAIN_INPUTS.append((["--device", "cuda"], "torch sees no CUDA device"))
+
+
+@pytest.mark.parametrize(("flags", "message"), BAD_TRAIN_INPUTS)
+def test_bad_train_input_is_one_error_line_and_creates_nothing(flags, message, tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    assert main(["train", *SMALL, "--run-dir", str(run_dir), *flags]) == 2
+    assert message in error_line(capsys)
+    assert not run_dir.exists()
+
+
+def test_run_directories_that_cannot_hold_a_run(tmp_path, capsys):
+    a_file = tmp_path / "a-file"
+    a_file.write_text("not a run")
+    assert main(["train", *SMALL, "--run-dir", str(a_file)]) == 2
+    assert "is a file" in error_line(capsys)
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    assert main(["train", *SMALL, "--run-dir", str(other)]) == 2
+    assert "other files and no run" in error_line(capsys)
+    assert sorted(p.name for p in other.iterdir()) == ["notes.txt"]
+
+
+def test_a_failed_start_is_started_afresh_by_the_same_command(tmp_path, capsys):
+    """A run killed before its first checkpoint: the same train command takes its directory."""
+    run_dir = tmp_path / "run"
+    config = TrainConfig(env="Pong", method="ppo", run_dir=str(run_dir))
+    RunDirectory.create(run_dir, config)
+    (run_dir / "metrics.csv").write_text("update,global_step\n1,6")  # a partial log
+    argv = ["train", *SMALL, "--method", "ppo", "--steps", "64", "--run-dir", str(run_dir)]
+    assert main(argv) == 0
+    rows = RunDirectory(run_dir).metrics_log().rows()
+    assert [int(r["global_step"]) for r in rows] == [64]
+    assert main(argv) == 2  # now it holds a run
+    assert "already holds a run" in error_line(capsys)
+
+
+def test_steps_that_are_not_whole_batches_are_announced(tmp_path, capsys):
+    argv = ["train", *SMALL, "--method", "ppo", "--steps", "100", "--run-dir", str(tmp_path / "r")]
+    assert main(argv) == 0
+    assert "the run trains 1 updates, 64 steps" in capsys.readouterr().err
+
+
+def test_sweep_files_cannot_write_outside_out(tmp_path, capsys):
+    for document, message in (
+        ({"envs": ["../../Frostbite"], "methods": ["ppo"]}, "cannot name a directory"),
+        ({"name": "../x", "envs": ["Pong"], "methods": ["ppo"]}, "cannot name a directory"),
+        ({"envs": ["/tmp/Pong"], "methods": ["ppo"]}, "cannot name a directory"),
+        ({"envs": ["Pong"], "methods": ["ppo"], "train": {"learning_rate": "1e-2"}}, "a number"),
+        ({"envs": ["Pong"], "methods": ["ppo"], "train": {"gamma": 1.5}}, "--gamma must be in"),
+    ):
+        path = tmp_path / "sweep.yaml"
+        path.write_text(json.dumps(document))  # JSON is YAML
+        assert main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 2
+        assert message in error_line(capsys)
+        assert not (tmp_path / "out").exists()
+    assert main(["sweep", "smoke", "--gpus-per-run", "nan", "--out", str(tmp_path / "o")]) == 2
+    assert "--gpus-per-run must be a finite number" in error_line(capsys)
+
+
+def test_record_out_is_a_file_path_not_an_ffmpeg_protocol(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    frames = [np.zeros((16, 16, 3), dtype=np.uint8)] * 4
+    write_video("pipe:1", frames, np.zeros(800, dtype=np.float32), 8000, fps=20.0)
+    assert (tmp_path / "pipe:1").stat().st_size > 0
+
+
+# --------------------------------------------------------------------------- faults
+def test_tensorboard_after_resume_keeps_every_step_once(tmp_path):
+    """Killed after update 2 was logged but with update 1's checkpoint: the resumed run logs
+    update 2 again; TensorBoard must hold steps 64, 128, 192 once each (before, purge_step was
+    in updates and every resume hid the history before it)."""
+    config = tiny_config(tmp_path, method="ppo", steps=192, checkpoint_every=1)
+    run = train(config)
+    (run.checkpoints / "update_000001.pt").replace(run.latest_checkpoint)
+    for name in ("update_000002.pt", "update_000003.pt"):
+        (run.checkpoints / name).unlink()
+    Trainer(config, RunDirectory.open(run.path), resume=True).train()
+    steps = []
+    for events in sorted(run.tensorboard.glob("events.out.tfevents.*")):
+        accumulator = EventAccumulator(str(events))
+        accumulator.Reload()
+        steps += [event.step for event in accumulator.Scalars("sps")]
+    assert sorted(set(steps)) == [64, 128, 192]
+
+
+def test_periodic_checkpoints_are_pruned_to_the_newest(tmp_path):
+    run = train(
+        tiny_config(tmp_path, method="ppo", steps=256, checkpoint_every=1, keep_checkpoints=2)
+    )
+    assert [p.name for p in run.periodic_checkpoints()] == ["update_000003.pt", "update_000004.pt"]
+    assert run.latest_checkpoint.exists()
+
+
+def test_a_malformed_checkpoint_is_an_error_line(tmp_path, capsys):
+    run = train(tiny_config(tmp_path, method="ppo", steps=64))
+    for path in (run.latest_checkpoint, *run.periodic_checkpoints()):
+        torch.save({"weights": torch.zeros(1)}, path)  # loadable, but not ours
+    assert main(["resume", str(run.path)]) == 2
+    assert "not a noisy-agents training checkpoint" in error_line(capsys)
+
+
+def test_two_writers_on_one_run_directory_are_refused(tmp_path):
+    config = tiny_config(tmp_path, method="ppo", steps=64)
+    run = RunDirectory.create(config.run_dir, config)
+    held = run.lock()
+    try:
+        with pytest.raises(UserError, match="is being written by process"):
+            Trainer(config, run)
+    finally:
+        held.close()
+    Trainer(config, run).train()  # free again
+
+
+def test_a_half_written_row_is_not_read(tmp_path):
+    log = CsvLog(Path(tmp_path) / "metrics.csv", ("update", "global_step", "sps"))
+    log.create()
+    log.append({"update": 1, "global_step": 64, "sps": 100.0})
+    with log.path.open("a") as handle:
+        handle.write("2,12")  # a writer killed mid-row
+    assert [row["update"] for row in log.rows()] == ["1"]
