@@ -87,13 +87,12 @@ def check(run_dir: Path) -> list[str]:
     state = torch.load(run_dir / "checkpoints" / "latest.pt", weights_only=True)
     if state["update"] != UPDATES:
         problems.append(f"latest.pt at update {state['update']}")
-    logged = []
-    for events in sorted((run_dir / "tb").glob("events.out.tfevents.*")):
-        accumulator = EventAccumulator(str(events))
-        accumulator.Reload()
-        logged += [event.step for event in accumulator.Scalars("sps")]
-    if sorted(set(logged)) != [BATCH * u for u in range(1, UPDATES + 1)]:
-        problems.append(f"TensorBoard steps {sorted(set(logged))}")
+    # The directory, as TensorBoard reads it: all event files in order, purges applied.
+    accumulator = EventAccumulator(str(run_dir / "tb"))
+    accumulator.Reload()
+    logged = [event.step for event in accumulator.Scalars("sps")]
+    if logged != [BATCH * u for u in range(1, UPDATES + 1)]:
+        problems.append(f"TensorBoard steps {logged}")
     return problems
 
 

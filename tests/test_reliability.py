@@ -128,12 +128,10 @@ def test_tensorboard_after_resume_keeps_every_step_once(tmp_path):
     for name in ("update_000002.pt", "update_000003.pt"):
         (run.checkpoints / name).unlink()
     Trainer(config, RunDirectory.open(run.path), resume=True).train()
-    steps = []
-    for events in sorted(run.tensorboard.glob("events.out.tfevents.*")):
-        accumulator = EventAccumulator(str(events))
-        accumulator.Reload()
-        steps += [event.step for event in accumulator.Scalars("sps")]
-    assert sorted(set(steps)) == [64, 128, 192]
+    # The directory, as TensorBoard reads it: all event files in order, purges applied.
+    accumulator = EventAccumulator(str(run.tensorboard))
+    accumulator.Reload()
+    assert [event.step for event in accumulator.Scalars("sps")] == [64, 128, 192]
 
 
 def test_periodic_checkpoints_are_pruned_to_the_newest(tmp_path):
