@@ -94,9 +94,8 @@ def main(args: Args) -> dict[str, float]:
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
     envs = make(args.env, num_envs=args.num_envs, seed=args.seed)
-    num_actions = int(envs.single_action_space.n)
-    sound_samples = int(envs.single_observation_space["sound"].shape[0])
-    spec = EnvSpec((4, 84, 84), num_actions, sound_samples, envs.metadata["sound_sample_rate"])
+    spec = EnvSpec.of(envs)  # image shape, actions, samples per clip, sample rate
+    num_actions, sound_samples = spec.num_actions, spec.sound_samples
     module = make_reward(args.method, spec, torch.device("cpu"), args.seed)
     normalizer = IntrinsicRewardNormalizer(args.num_envs, args.gamma)
     phase = module.metrics().get("phase", 0.0)

@@ -62,12 +62,7 @@ def preflight(config: TrainConfig) -> None:
     select_device(config.device)
     env = make_single_env(config.env, **config.env_options)
     try:
-        spec = EnvSpec(
-            observation_shape=tuple(env.observation_space["image"].shape),
-            num_actions=int(env.action_space.n),
-            sound_samples=int(env.observation_space["sound"].shape[0]),
-            sample_rate=int(env.metadata["sound_sample_rate"]),
-        )
+        spec = EnvSpec.of(env)
     finally:
         env.close()
     make_reward(config.method, spec, torch.device("cpu"), config.seed, **config.reward_options)
@@ -125,13 +120,7 @@ class Trainer:
             num_shards=cores if config.vectorization == "shards" else None,
             **config.env_options,
         )
-        image_space = self.envs.single_observation_space["image"]
-        spec = EnvSpec(
-            observation_shape=tuple(image_space.shape),
-            num_actions=int(self.envs.single_action_space.n),
-            sound_samples=int(self.envs.single_observation_space["sound"].shape[0]),
-            sample_rate=int(self.envs.metadata["sound_sample_rate"]),
-        )
+        spec = EnvSpec.of(self.envs)
         self.spec = spec
         self.reward = make_reward(
             config.method, spec, self.device, config.seed, **config.reward_options

@@ -52,18 +52,11 @@ class HearingVecEnv(VecEnv):
         super().__init__(
             num_envs, self.envs.single_observation_space["image"], self.envs.single_action_space
         )
-        self.sample_rate = int(self.envs.metadata["sound_sample_rate"])
-        self.sound_samples = int(self.envs.single_observation_space["sound"].shape[0])
         self._actions: np.ndarray | None = None
 
     def spec(self) -> EnvSpec:
         """What a reward module needs to know about these envs."""
-        return EnvSpec(
-            tuple(self.observation_space.shape),
-            int(self.action_space.n),
-            self.sound_samples,
-            self.sample_rate,
-        )
+        return EnvSpec.of(self.envs)
 
     def reset(self) -> np.ndarray:
         seeds = [s for s in self._seeds if s is not None]

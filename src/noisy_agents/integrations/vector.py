@@ -42,13 +42,7 @@ class IntrinsicRewardVectorWrapper(VectorWrapper):
         super().__init__(env)
         if learn_every < 1:
             raise ValueError(f"learn_every must be a positive integer, got {learn_every}")
-        image, sound = env.single_observation_space["image"], env.single_observation_space["sound"]
-        spec = EnvSpec(
-            tuple(image.shape),
-            int(env.single_action_space.n),
-            int(sound.shape[0]),
-            int(env.metadata["sound_sample_rate"]),
-        )
+        spec = EnvSpec.of(env)
         self.module = make_reward(
             method, spec, torch.device(device), seed, **dict(reward_options or {})
         )

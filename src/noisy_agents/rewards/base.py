@@ -33,6 +33,18 @@ class EnvSpec:
     sound_samples: int  #: audio samples per step clip
     sample_rate: int  #: audio sample rate in Hz
 
+    @classmethod
+    def of(cls, env: Any) -> EnvSpec:
+        """The spec of an env that hears (``envs.make``'s observations), single or vector."""
+        observations = getattr(env, "single_observation_space", env.observation_space)
+        actions = getattr(env, "single_action_space", env.action_space)
+        return cls(
+            observation_shape=tuple(observations["image"].shape),
+            num_actions=int(actions.n),
+            sound_samples=int(observations["sound"].shape[0]),
+            sample_rate=int(env.metadata["sound_sample_rate"]),
+        )
+
 
 @dataclass
 class Transitions:
