@@ -503,3 +503,32 @@ def test_every_method_trains_end_to_end_on_a_real_game(method, tmp_path):
     assert all(np.isfinite(float(r["intrinsic_reward_mean"])) for r in rows)
     state = torch.load(run.latest_checkpoint, weights_only=True)
     assert state["update"] == 3
+
+
+def test_every_config_field_is_a_train_flag(capsys):
+    import dataclasses
+
+    from noisy_agents.cli import NOT_FLAGS, build_parser, config_from_args
+
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    help_text = capsys.readouterr().out
+    for spec in dataclasses.fields(TrainConfig):
+        if spec.name not in NOT_FLAGS:
+            assert "--" + spec.name.replace("_", "-") in help_text, spec.name
+    argv = ["train", "--gamma-ext", "0.99", "--no-anneal-lr", "--ent-coef", "0.02", "--seed", "3"]
+    config = config_from_args(build_parser().parse_args(argv))
+    assert (config.gamma_ext, config.anneal_lr, config.ent_coef, config.seed) == (
+        0.99,
+        False,
+        0.02,
+        3,
+    )
+
+
+def test_help_options_lists_a_methods_options(capsys):
+    assert main(["train", "--method", "rnd", "--help-options"]) == 0
+    out = capsys.readouterr().out
+    assert "predictor_proportion 1.0" in out and "init_steps           10000" in out
+    assert main(["train", "--method", "rdn", "--help-options"]) == 2
+    assert "did you mean rnd" in error_line(capsys)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import dataclasses
 import json
 import sys
 import time
@@ -68,33 +69,43 @@ class ErrorLineParser(argparse.ArgumentParser):
 
 
 # ------------------------------------------------------------------------------ train
+#: TrainConfig fields that are not a flag of their own: options come as KEY=VALUE, and the
+#: progress bar is turned off with --no-progress.
+NOT_FLAGS = ("reward_options", "env_options", "progress")
+#: Fields whose flag takes a positive integer (argparse checks it).
+POSITIVE_INTS = (
+    "steps",
+    "num_envs",
+    "rollout_steps",
+    "num_minibatches",
+    "update_epochs",
+    "checkpoint_every",
+)
+CHOICES = {"device": ("auto", "cpu", "cuda"), "vectorization": ("sync", "async", "shards")}
+
+
+def config_flags() -> list[dataclasses.Field]:
+    """The TrainConfig fields that are flags of ``train``, in the dataclass's order."""
+    return [f for f in dataclasses.fields(TrainConfig) if f.name not in NOT_FLAGS]
+
+
 def add_train_parser(commands: argparse._SubParsersAction) -> None:
     defaults = TrainConfig()
     train = commands.add_parser("train", help="train an agent (default: AEP on Frostbite, minutes)")
     train.add_argument("--preset", choices=sorted(PRESETS), help="start from a named preset")
-    train.add_argument(
-        "--env", help=f"Atari game as the paper writes it, or Billiard (default {defaults.env})"
-    )
-    train.add_argument("--method", help=f"intrinsic reward, or ppo (default {defaults.method})")
-    train.add_argument("--steps", type=positive_int, help=f"agent steps (default {defaults.steps})")
-    train.add_argument(
-        "--num-envs", type=positive_int, help=f"parallel envs (default {defaults.num_envs})"
-    )
-    train.add_argument("--seed", type=int)
-    train.add_argument(
-        "--extrinsic",
-        action=argparse.BooleanOptionalAction,
-        help="also train on the extrinsic reward (two value heads)",
-    )
-    train.add_argument(
-        "--run-dir", help="where results go (default runs/<env>-<method>-s<seed>-<time>)"
-    )
-    train.add_argument("--checkpoint-every", type=positive_int, help="updates between checkpoints")
-    train.add_argument("--device", choices=("auto", "cpu", "cuda"))
-    train.add_argument("--vectorization", choices=("sync", "async", "shards"))
-    train.add_argument("--learning-rate", type=float)
-    train.add_argument("--rollout-steps", type=positive_int)
-    train.add_argument("--torch-threads", type=int)
+    for spec in config_flags():
+        flag = "--" + spec.name.replace("_", "-")
+        default = getattr(defaults, spec.name)
+        help_text = f"{spec.metadata['help']} (default {default})"
+        if isinstance(default, bool):
+            train.add_argument(flag, action=argparse.BooleanOptionalAction, help=help_text)
+        elif spec.name in POSITIVE_INTS:
+            train.add_argument(flag, type=positive_int, help=help_text)
+        elif spec.name in CHOICES:
+            train.add_argument(flag, choices=CHOICES[spec.name], help=help_text)
+        else:
+            kind = str if default is None else type(default)
+            train.add_argument(flag, type=kind, help=help_text)
     for option, (flag, kind, help_text) in AEP_FLAGS.items():
         train.add_argument(
             flag, type=positive_int if kind is int else float, dest=f"aep_{option}", help=help_text
@@ -104,7 +115,7 @@ def add_train_parser(commands: argparse._SubParsersAction) -> None:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="any option of the method (see docs), repeatable",
+        help="an option of the method, repeatable (--help-options lists them)",
     )
     train.add_argument(
         "--env-option",
@@ -113,30 +124,18 @@ def add_train_parser(commands: argparse._SubParsersAction) -> None:
         metavar="KEY=VALUE",
         help="environment option, e.g. sticky_actions=0 (repeatable)",
     )
+    train.add_argument(
+        "--help-options", action="store_true", help="list the method's options and exit"
+    )
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.set_defaults(run=run_train)
 
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
     values: dict[str, Any] = preset(args.preset) if args.preset else {}
-    flags = (
-        "env",
-        "method",
-        "steps",
-        "num_envs",
-        "seed",
-        "extrinsic",
-        "run_dir",
-        "checkpoint_every",
-        "device",
-        "vectorization",
-        "learning_rate",
-        "rollout_steps",
-        "torch_threads",
-    )
-    for name in flags:
-        if getattr(args, name) is not None:
-            values[name] = getattr(args, name)
+    for spec in config_flags():
+        if getattr(args, spec.name) is not None:
+            values[spec.name] = getattr(args, spec.name)
     reward_options = dict(values.get("reward_options", {}))
     method = values.get("method", TrainConfig.method)
     for option in AEP_FLAGS:
@@ -161,10 +160,34 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     return config
 
 
+def method_options_help(method: str) -> str:
+    """The options of ``method`` with their defaults, types and (where the class documents them
+    under ``Args:``) their docs."""
+    from noisy_agents.rewards import reward_class, reward_options
+
+    cls = reward_class(method)
+    docs: dict[str, str] = {}
+    for line in (cls.__doc__ or "").splitlines():
+        name, sep, text = line.strip().partition(": ")
+        for key in name.split(", "):
+            if sep and key.isidentifier():
+                docs[key] = text
+    summary = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
+    lines = [f"{method}: {summary}", "options (--reward-option KEY=VALUE):"]
+    for key, default in reward_options(method).items():
+        lines.append(f"  {key:<20} {default!r:<12} {type(default).__name__:<6} {docs.get(key, '')}")
+    if len(lines) == 2:
+        lines.append("  none")
+    return "\n".join(line.rstrip() for line in lines)
+
+
 def run_train(args: argparse.Namespace) -> int:
     from noisy_agents.agent.trainer import Trainer, preflight
     from noisy_agents.runs import RunDirectory
 
+    if args.help_options:
+        print(method_options_help(args.method or TrainConfig.method))
+        return 0
     config = config_from_args(args)
     preflight(config)
     note = config.steps_note()

@@ -40,44 +40,52 @@ FLOAT_RANGES = (
 )
 
 
+def knob(default: Any, help: str) -> Any:
+    """A :class:`TrainConfig` field with its one-line doc, which is also its ``--flag``'s help
+    (``default`` may be a factory such as ``dict``)."""
+    if callable(default):
+        return field(default_factory=default, metadata={"help": help})
+    return field(default=default, metadata={"help": help})
+
+
 @dataclass
 class TrainConfig:
     """One training run: environment, intrinsic reward, PPO hyper-parameters, logging."""
 
     # What to train.
-    env: str = "Frostbite"
-    method: str = "aep"
-    steps: int = 30_720  #: agent steps over all envs (each agent step is 4 emulator frames)
-    num_envs: int = 8
-    seed: int = 0
-    extrinsic: bool = False  #: also optimise the extrinsic reward (two value heads, RND style)
-    reward_options: dict[str, Any] = field(default_factory=dict)  #: keyword options of the method
-    env_options: dict[str, Any] = field(default_factory=dict)  #: e.g. sticky_actions, noop_max
-    vectorization: str = "shards"  #: sync, async, or shards (one per core: fastest here)
+    env: str = knob("Frostbite", "Atari game as the paper writes it, or Billiard")
+    method: str = knob("aep", "intrinsic reward (noisy_agents.rewards.REWARDS), or ppo")
+    steps: int = knob(30_720, "agent steps over all envs (each is 4 emulator frames)")
+    num_envs: int = knob(8, "parallel envs")
+    seed: int = knob(0, "seed of every RNG and of the env seeds")
+    extrinsic: bool = knob(False, "also optimise the extrinsic reward (two value heads)")
+    reward_options: dict[str, Any] = knob(dict, "keyword options of the method")
+    env_options: dict[str, Any] = knob(dict, "env options, e.g. sticky_actions, noop_max")
+    vectorization: str = knob("shards", "sync, async, or shards (one per core: fastest here)")
 
     # PPO (the paper's table; the rest as CleanRL's Atari PPO).
-    rollout_steps: int = 128
-    num_minibatches: int = 4
-    update_epochs: int = 4
-    learning_rate: float = 2.5e-4
-    anneal_lr: bool = False
-    clip_coef: float = 0.1
-    ent_coef: float = 0.01
-    vf_coef: float = 0.5
-    max_grad_norm: float = 0.5
-    gae_lambda: float = 0.95
-    gamma: float = 0.99  #: intrinsic (non-episodic) returns
-    gamma_ext: float = 0.999  #: extrinsic returns, of plain PPO and of --extrinsic alike (RND's)
-    ext_coef: float = 2.0  #: advantage = ext_coef * A_ext + int_coef * A_int
-    int_coef: float = 1.0
+    rollout_steps: int = knob(128, "steps per env per rollout")
+    num_minibatches: int = knob(4, "minibatches per PPO epoch")
+    update_epochs: int = knob(4, "PPO epochs per rollout")
+    learning_rate: float = knob(2.5e-4, "Adam step of the policy")
+    anneal_lr: bool = knob(False, "decay the learning rate linearly to 0")
+    clip_coef: float = knob(0.1, "PPO ratio clip, and value clip")
+    ent_coef: float = knob(0.01, "entropy bonus weight")
+    vf_coef: float = knob(0.5, "value loss weight")
+    max_grad_norm: float = knob(0.5, "gradient norm clip")
+    gae_lambda: float = knob(0.95, "GAE lambda")
+    gamma: float = knob(0.99, "discount of the intrinsic (non-episodic) returns")
+    gamma_ext: float = knob(0.999, "discount of the extrinsic returns (plain PPO too; RND's)")
+    ext_coef: float = knob(2.0, "advantage = ext_coef * A_ext + int_coef * A_int")
+    int_coef: float = knob(1.0, "weight of the intrinsic advantage")
 
     # Where and how.
-    run_dir: str | None = None
-    checkpoint_every: int = 50  #: updates between periodic checkpoints (latest.pt: every update)
-    keep_checkpoints: int = 5  #: periodic checkpoints kept (the newest); 0 keeps all
-    device: str = "auto"
-    torch_threads: int = 0  #: 0: one per core
-    progress: bool = True
+    run_dir: str | None = knob(None, "where results go (runs/<env>-<method>-s<seed>-<time>)")
+    checkpoint_every: int = knob(50, "updates between periodic checkpoints (latest.pt: each)")
+    keep_checkpoints: int = knob(5, "periodic checkpoints kept, the newest (0: all)")
+    device: str = knob("auto", "auto, cpu or cuda")
+    torch_threads: int = knob(0, "torch threads, and env shards (0: one per core)")
+    progress: bool = knob(True, "draw a progress bar")
 
     @property
     def batch_size(self) -> int:
