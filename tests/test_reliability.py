@@ -169,3 +169,13 @@ def test_a_half_written_row_is_not_read(tmp_path):
     with log.path.open("a") as handle:
         handle.write("2,12")  # a writer killed mid-row
     assert [row["update"] for row in log.rows()] == ["1"]
+
+
+def test_resume_says_that_episodes_start_afresh(tmp_path):
+    """ALE restores images but not its sound generator (the next 17 steps' audio differ), so a
+    resumed run cannot replay its episodes: it says so."""
+    config = tiny_config(tmp_path, method="ppo", steps=128, checkpoint_every=1)
+    run = train(config)
+    (run.checkpoints / "update_000001.pt").replace(run.latest_checkpoint)
+    with pytest.warns(UserWarning, match="resuming with fresh episodes"):
+        Trainer(config, RunDirectory.open(run.path), resume=True).train()

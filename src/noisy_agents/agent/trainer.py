@@ -36,6 +36,14 @@ from noisy_agents.errors import UserError
 from noisy_agents.rewards import EnvSpec, IntrinsicReward, Transitions, make_reward
 from noisy_agents.runs import RunDirectory
 
+#: Why a resumed run plays fresh episodes rather than the ones it was in (measured with ale-py
+#: 0.12.1: after ``restoreState`` of ``cloneState(include_rng=True)`` the images repeat exactly
+#: but the audio of the next 17 agent steps differs, since ALE's state omits the TIA sound
+#: generator's; Billiard's PyBullet world and pending impact sounds are not saved either).
+RESUMED_EPISODES = (
+    "resuming with fresh episodes: the model, optimiser, reward module and RNGs continue "
+    "exactly, the emulators do not (ALE's saved state omits the sound generator's)"
+)
 #: Episodes averaged into ``extrinsic_return_mean``.
 RETURN_WINDOW = 20
 
@@ -467,8 +475,7 @@ class Trainer:
         np.random.set_state((name, np.array(keys, dtype=np.uint32), position, has_gauss, cached))
         random.setstate(rng["python"])
         self.action_rng.bit_generator.state = rng["actions"]
-        # The emulators cannot be checkpointed through the vector env: resumed envs restart
-        # from a fresh seed, so a resumed run continues the training but not the same episodes.
+        warnings.warn(RESUMED_EPISODES, stacklevel=2)
         self.envs.reset(seed=env_seeds(self.config.seed, self.config.num_envs, self.update))
 
 
