@@ -172,8 +172,8 @@ def test_a_half_written_row_is_not_read(tmp_path):
 
 
 def test_resume_says_that_episodes_start_afresh(tmp_path):
-    """ALE restores images but not its sound generator (the next 17 steps' audio differ), so a
-    resumed run cannot replay its episodes: it says so."""
+    """ALE's saved state does not replay a hearing game (benchmarks/ale_state_audio.py: other
+    clips on 9-37 of 50 steps), so a resumed run cannot replay its episodes: it says so."""
     config = tiny_config(tmp_path, method="ppo", steps=128, checkpoint_every=1)
     run = train(config)
     (run.checkpoints / "update_000001.pt").replace(run.latest_checkpoint)

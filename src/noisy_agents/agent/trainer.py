@@ -36,10 +36,10 @@ from noisy_agents.errors import UserError
 from noisy_agents.rewards import EnvSpec, IntrinsicReward, Transitions, make_reward
 from noisy_agents.runs import RunDirectory
 
-#: Why a resumed run plays fresh episodes rather than the ones it was in (measured with ale-py
-#: 0.12.1: after ``restoreState`` of ``cloneState(include_rng=True)`` the images repeat exactly
-#: but the audio of the next 17 agent steps differs, since ALE's state omits the TIA sound
-#: generator's; Billiard's PyBullet world and pending impact sounds are not saved either).
+#: Why a resumed run plays fresh episodes rather than the ones it was in: with ale-py 0.12.1,
+#: replaying from ``cloneState(include_rng=True)`` gives other clips on 9-37 of 50 steps (and on
+#: Assault other images), ``benchmarks/ale_state_audio.py``; Billiard's PyBullet world and
+#: pending impact sounds are not saved either.
 RESUMED_EPISODES = (
     "resuming with fresh episodes: the model, optimiser, reward module and RNGs continue "
     "exactly, the emulators do not (ALE's saved state omits the sound generator's)"
