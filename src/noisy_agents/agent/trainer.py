@@ -120,13 +120,17 @@ class Trainer:
             )
         seed_everything(config.seed)
 
-        self.envs = envs or make(
-            config.env,
-            config.num_envs,
-            config.seed,
-            vectorization=config.vectorization,
-            num_shards=cores if config.vectorization == "shards" else None,
-            **config.env_options,
+        self.envs = (
+            envs
+            if envs is not None
+            else make(
+                config.env,
+                config.num_envs,
+                config.seed,
+                vectorization=config.vectorization,
+                num_shards=cores if config.vectorization == "shards" else None,
+                **config.env_options,
+            )
         )
         spec = EnvSpec.of(self.envs)
         self.spec = spec
