@@ -7,6 +7,7 @@ predicting how loud the next clip will be, from the image and the action.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -15,37 +16,38 @@ from torch.nn import functional as F
 
 from noisy_agents.rewards import EnvSpec, IntrinsicReward, Transitions, register
 from noisy_agents.rewards.networks import ConvEncoder
+from noisy_agents.rewards.options import RewardOptions, option
+
+
+@dataclass(frozen=True)
+class LoudnessOptions(RewardOptions):
+    """Each field: a default and a doc (``--help-options`` shows them)."""
+
+    learning_rate: float = option(1e-3, "Adam step of the predictor")
+    hidden_dim: int = option(64, "width of the encoder's features")
+
+    def check(self) -> None:  # ranges, when the options are built
+        self.positive("learning_rate", "hidden_dim")
 
 
 @register("loudness")
 class LoudnessPrediction(IntrinsicReward):
     """Reward: squared error of a network that predicts the level (dB) of the clip a step
     produces from ``s_t`` and ``a_t``; it learns on every rollout, so the reward fades where
-    loudness has become predictable.
+    loudness has become predictable."""
 
-    Args:
-        learning_rate: Adam step of the predictor.
-        hidden_dim: width of the encoder's features and of the head.
-    """
-
+    Options = LoudnessOptions
     uses_sound = True
 
-    def __init__(
-        self,
-        spec: EnvSpec,
-        device: torch.device,
-        seed: int = 0,
-        *,
-        learning_rate: float = 1e-3,
-        hidden_dim: int = 64,
-    ) -> None:
-        super().__init__(spec, device, seed)
+    def __init__(self, spec: EnvSpec, device: torch.device, seed: int = 0, **options: Any) -> None:
+        super().__init__(spec, device, seed, **options)  # checked, in self.options
+        width = self.options.hidden_dim
         with torch.random.fork_rng(devices=[]):  # initialised from seed, global RNG untouched
             torch.manual_seed(seed)
-            self.encoder = ConvEncoder(spec.observation_shape[0], hidden_dim, channels=(8, 16, 16))
-            self.head = nn.Linear(hidden_dim + spec.num_actions, 1)
+            self.encoder = ConvEncoder(spec.observation_shape[0], width, channels=(8, 16, 16))
+            self.head = nn.Linear(width + spec.num_actions, 1)
         self.networks = nn.ModuleDict({"encoder": self.encoder, "head": self.head}).to(device)
-        self.optimizer = torch.optim.Adam(self.networks.parameters(), lr=learning_rate)
+        self.optimizer = torch.optim.Adam(self.networks.parameters(), lr=self.options.learning_rate)
 
     def _errors(self, batch: Transitions) -> torch.Tensor:
         # Target: the level of the clip each step produced, in dB re a full-scale sine.

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from noisy_agents import __version__
-from noisy_agents.config import PRESETS, TrainConfig, preset
+from noisy_agents.config import POSITIVE_INTS, PRESETS, TrainConfig, preset
 from noisy_agents.errors import UserError
 
 #: ``--aep-*`` flags and the AEP option each sets.
@@ -72,15 +72,6 @@ class ErrorLineParser(argparse.ArgumentParser):
 #: TrainConfig fields that are not a flag of their own: options come as KEY=VALUE, and the
 #: progress bar is turned off with --no-progress.
 NOT_FLAGS = ("reward_options", "env_options", "progress")
-#: Fields whose flag takes a positive integer (argparse checks it).
-POSITIVE_INTS = (
-    "steps",
-    "num_envs",
-    "rollout_steps",
-    "num_minibatches",
-    "update_epochs",
-    "checkpoint_every",
-)
 CHOICES = {"device": ("auto", "cpu", "cuda"), "vectorization": ("sync", "async", "shards")}
 
 
@@ -161,21 +152,15 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
 
 
 def method_options_help(method: str) -> str:
-    """The options of ``method`` with their defaults, types and (where the class documents them
-    under ``Args:``) their docs."""
-    from noisy_agents.rewards import reward_class, reward_options
+    """The options of ``method`` with their defaults, types and docs."""
+    from noisy_agents.rewards import reward_class
 
     cls = reward_class(method)
-    docs: dict[str, str] = {}
-    for line in (cls.__doc__ or "").splitlines():
-        name, sep, text = line.strip().partition(": ")
-        for key in name.split(", "):
-            if sep and key.isidentifier():
-                docs[key] = text
     summary = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
     lines = [f"{method}: {summary}", "options (--reward-option KEY=VALUE):"]
-    for key, default in reward_options(method).items():
-        lines.append(f"  {key:<20} {default!r:<12} {type(default).__name__:<6} {docs.get(key, '')}")
+    docs = cls.Options.docs()
+    for key, default in cls.Options.defaults().items():
+        lines.append(f"  {key:<20} {default!r:<12} {type(default).__name__:<6} {docs[key]}")
     if len(lines) == 2:
         lines.append("  none")
     return "\n".join(line.rstrip() for line in lines)

@@ -25,6 +25,15 @@ RUNTIME_KEYS = (
     "vectorization",
     "keep_checkpoints",
 )
+#: Fields that take a positive integer.
+POSITIVE_INTS = (
+    "steps",
+    "num_envs",
+    "rollout_steps",
+    "num_minibatches",
+    "update_epochs",
+    "checkpoint_every",
+)
 #: Float fields: (name, lowest, highest, whether the lowest is excluded).
 FLOAT_RANGES = (
     ("learning_rate", 0.0, 1.0, True),
@@ -97,15 +106,7 @@ class TrainConfig:
 
     def validate(self) -> None:
         """Raise :class:`UserError` for values no run can use."""
-        positive = (
-            "steps",
-            "num_envs",
-            "rollout_steps",
-            "num_minibatches",
-            "update_epochs",
-            "checkpoint_every",
-        )
-        for name in positive:
+        for name in POSITIVE_INTS:
             value = getattr(self, name)
             if not isinstance(value, int) or value <= 0:
                 raise UserError(

@@ -17,8 +17,9 @@ from __future__ import annotations
 
 import json
 import re
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -31,6 +32,7 @@ from noisy_agents.audio import SOUND_FEATURES, RunningStandardizer
 from noisy_agents.errors import UserError
 from noisy_agents.rewards.base import EnvSpec, IntrinsicReward, Transitions
 from noisy_agents.rewards.networks import ConvEncoder
+from noisy_agents.rewards.options import RewardOptions, option
 from noisy_agents.rewards.registry import register
 from noisy_agents.rewards.sound import BatchSoundFeatures
 
@@ -231,24 +233,54 @@ class OnlineSoundClusters:
         self.rng.bit_generator.state = state["rng"]
 
 
+@dataclass(frozen=True)
+class AEPOptions(RewardOptions):
+    """AEP's options; how the defaults were chosen is in ``docs/aep.md``."""
+
+    collect_steps: int = option(10_000, "phase-1 budget in agent steps (the paper: about 10K)")
+    patience_steps: int = option(4_096, "phase 1 ends once the clusters stop growing this long")
+    novelty_threshold: float = option(1.2, "distance beyond which a clip opens a new cluster")
+    max_clusters: int = option(64, "cap on online clusters")
+    max_events: int = option(16, "cap on K, the number of event classes (>= 2)")
+    event_count: str = option("clusters", "K: the bound (clusters) or the best silhouette")
+    max_collected: int = option(10_240, "clips kept for K-means (a reservoir sample)")
+    features: str = option("textures", "sound features: textures or spectrum")
+    encoder_dim: int = option(256, "event classifier's encoder features")
+    hidden_dim: int = option(256, "event classifier's hidden width")
+    learning_rate: float = option(1e-3, "event classifier's Adam step")
+    epochs: int = option(1, "classifier passes over each rollout")
+    minibatches: int = option(4, "classifier minibatches per pass")
+
+    def check(self) -> None:
+        counts = (
+            "collect_steps",
+            "patience_steps",
+            "max_clusters",
+            "max_collected",
+            "encoder_dim",
+            "hidden_dim",
+            "epochs",
+            "minibatches",
+        )
+        for name in counts:
+            if getattr(self, name) < 1:
+                raise UserError(f"{name} must be a positive integer, got {getattr(self, name)}")
+        if self.max_events < 2:
+            raise UserError(f"max_events must be at least 2, got {self.max_events}")
+        self.positive("novelty_threshold", "learning_rate")
+        if self.features not in SOUND_FEATURES:
+            known = ", ".join(SOUND_FEATURES)
+            raise UserError(f"features must be one of {known}, got '{self.features}'")
+        if self.event_count not in EVENT_COUNT_RULES:
+            known = ", ".join(EVENT_COUNT_RULES)
+            raise UserError(f"event_count must be one of {known}, got '{self.event_count}'")
+
+
 @register("aep")
 class AuditoryEventPrediction(IntrinsicReward):
-    """The paper's two-phase intrinsic reward; options are documented in ``docs/aep.md``.
+    """The paper's two-phase intrinsic reward; options: :class:`AEPOptions` (``docs/aep.md``)."""
 
-    Args:
-        collect_steps: phase-1 budget in agent steps (the paper: about 10K interactions).
-        patience_steps: phase 1 ends early once the cluster count has not grown for this long.
-        novelty_threshold: RMS distance (standardised features) beyond which a clip opens a cluster.
-        max_clusters: cap on online clusters.
-        max_events: cap on K, the number of event classes (at most the online clusters, >= 2).
-        event_count: how K is chosen within that bound (:func:`event_classes`): ``"clusters"``
-            (the bound itself) or ``"silhouette"`` (the best-separated K-means).
-        max_collected: bound on the features kept for K-means (reservoir sample).
-        features: ``"textures"`` (McDermott-Simoncelli) or ``"spectrum"`` (log spectrum).
-        encoder_dim, hidden_dim: widths of the event classifier.
-        learning_rate, epochs, minibatches: its training on each rollout.
-    """
-
+    Options: ClassVar[type[AEPOptions]] = AEPOptions
     uses_sound = True
     #: The name of phase 2's loss in the logged metrics.
     loss_name = "classifier_loss"
@@ -257,64 +289,16 @@ class AuditoryEventPrediction(IntrinsicReward):
     #: Switch to event prediction after phase 1 (``sound-novelty`` never does).
     predicts_events = True
 
-    def __init__(
-        self,
-        spec: EnvSpec,
-        device: torch.device,
-        seed: int = 0,
-        *,
-        collect_steps: int = 10_000,
-        patience_steps: int = 4_096,
-        novelty_threshold: float = 1.2,
-        max_clusters: int = 64,
-        max_events: int = 16,
-        event_count: str = "clusters",
-        max_collected: int = 10_240,
-        features: str = "textures",
-        encoder_dim: int = 256,
-        hidden_dim: int = 256,
-        learning_rate: float = 1e-3,
-        epochs: int = 1,
-        minibatches: int = 4,
-    ) -> None:
-        super().__init__(spec, device, seed)
-        for option, value in (
-            ("collect_steps", collect_steps),
-            ("patience_steps", patience_steps),
-            ("max_clusters", max_clusters),
-            ("max_collected", max_collected),
-            ("encoder_dim", encoder_dim),
-            ("hidden_dim", hidden_dim),
-            ("epochs", epochs),
-            ("minibatches", minibatches),
-        ):
-            if value < 1:
-                raise UserError(f"{option} must be a positive integer, got {value}")
-        if max_events < 2:
-            raise UserError(
-                f"max_events must be at least 2 (events to tell apart), got {max_events}"
-            )
-        if not novelty_threshold > 0:
-            raise UserError(f"novelty_threshold must be positive, got {novelty_threshold}")
-        if not learning_rate > 0:
-            raise UserError(f"learning_rate must be positive, got {learning_rate}")
-        if features not in SOUND_FEATURES:
-            raise UserError(
-                f"features must be one of {', '.join(SOUND_FEATURES)}, got '{features}'"
-            )
-        self.collect_steps = collect_steps
-        self.patience_steps = patience_steps
-        self.max_events = max_events
-        if event_count not in EVENT_COUNT_RULES:
-            raise UserError(
-                f"event_count must be one of {', '.join(EVENT_COUNT_RULES)}, got '{event_count}'"
-            )
-        self.event_count = event_count
-        self.encoder_dim, self.hidden_dim = encoder_dim, hidden_dim
-        self.learning_rate, self.epochs, self.minibatches = learning_rate, epochs, minibatches
-        self.sound_features = BatchSoundFeatures(spec, features)
+    def __init__(self, spec: EnvSpec, device: torch.device, seed: int = 0, **options: Any) -> None:
+        super().__init__(spec, device, seed, **options)
+        o = self.options
+        self.sound_features = BatchSoundFeatures(spec, o.features)
         self.clusters = OnlineSoundClusters(
-            self.sound_features.feature_names, novelty_threshold, max_clusters, max_collected, seed
+            self.sound_features.feature_names,
+            o.novelty_threshold,
+            o.max_clusters,
+            o.max_collected,
+            seed,
         )
         self.phase = COLLECT
         self.collected_steps = 0
@@ -357,8 +341,8 @@ class AuditoryEventPrediction(IntrinsicReward):
         if targets is None:  # compute saw this batch in pieces (a per-step loop): label it now
             targets = self._targets(self.sound_features(batch))
         losses = []
-        for _ in range(self.epochs):
-            for index in batch.minibatches(len(batch) // self.minibatches, self.generator):
+        for _ in range(self.options.epochs):
+            for index in batch.minibatches(len(batch) // self.options.minibatches, self.generator):
                 outputs = self.classifier(
                     batch.frames(self.device).rows(index), batch.actions[index].to(self.device)
                 )
@@ -376,8 +360,8 @@ class AuditoryEventPrediction(IntrinsicReward):
     # --------------------------------------------------------------------- phases
     def _saturated(self) -> bool:
         return (
-            self.collected_steps >= self.collect_steps
-            or self.clusters.steps_since_growth >= self.patience_steps
+            self.collected_steps >= self.options.collect_steps
+            or self.clusters.steps_since_growth >= self.options.patience_steps
         )
 
     def _end_collection(self) -> None:
@@ -400,9 +384,9 @@ class AuditoryEventPrediction(IntrinsicReward):
         centres = event_classes(
             collected.numpy(),
             len(self.clusters.centres),
-            self.max_events,
+            self.options.max_events,
             self.seed,
-            self.event_count,
+            self.options.event_count,
         )
         self.event_centres = torch.from_numpy(centres).float()
 
@@ -434,10 +418,12 @@ class AuditoryEventPrediction(IntrinsicReward):
                 self.spec.observation_shape[0],
                 self.spec.num_actions,
                 num_outputs,
-                self.encoder_dim,
-                self.hidden_dim,
+                self.options.encoder_dim,
+                self.options.hidden_dim,
             ).to(self.device)
-        self.optimizer = torch.optim.Adam(self.classifier.parameters(), lr=self.learning_rate)
+        self.optimizer = torch.optim.Adam(
+            self.classifier.parameters(), lr=self.options.learning_rate
+        )
 
     def _frequencies(self, labels: torch.Tensor) -> list[float]:
         counts = torch.bincount(labels, minlength=len(self.event_centres)).float()

@@ -22,6 +22,7 @@ from typing import Any, ClassVar
 import torch
 
 from noisy_agents.rewards.networks import FloatFrames
+from noisy_agents.rewards.options import RewardOptions
 
 
 @dataclass(frozen=True)
@@ -112,21 +113,26 @@ class Transitions:
 class IntrinsicReward(ABC):
     """Base class of intrinsic rewards; subclasses are registered under their CLI name.
 
-    Subclasses take ``(spec, device, seed, **options)``; their options are keyword arguments with
-    documented defaults. ``state_dict`` must hold only tensors, numbers, strings and containers
-    of them, so that ``torch.load(weights_only=True)`` can read a checkpoint.
+    Modules are built as ``(spec, device, seed, **options)``: ``options`` override the fields of
+    the class's :attr:`Options` dataclass (a :class:`~noisy_agents.rewards.options.RewardOptions`
+    with a default and a doc per field, checked when built) and land in ``self.options``.
+    ``state_dict`` must hold only tensors, numbers, strings and containers of them, so that
+    ``torch.load(weights_only=True)`` can read a checkpoint.
     """
 
     name: ClassVar[str]
+    #: The method's options (none for the base).
+    Options: ClassVar[type[RewardOptions]] = RewardOptions
     #: Whether the module listens (reads ``Transitions.sounds``).
     uses_sound: ClassVar[bool] = False
     #: Whether the trainer should also optimise the extrinsic reward (plain PPO does).
     extrinsic_only: ClassVar[bool] = False
 
-    def __init__(self, spec: EnvSpec, device: torch.device, seed: int = 0) -> None:
+    def __init__(self, spec: EnvSpec, device: torch.device, seed: int = 0, **options: Any) -> None:
         self.spec = spec
         self.device = device
         self.seed = seed
+        self.options = self.Options.parse(getattr(self, "name", type(self).__name__), options)
 
     @abstractmethod
     def compute(self, batch: Transitions) -> torch.Tensor:

@@ -2,12 +2,32 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import ClassVar
+
 import torch
 
 from noisy_agents.errors import UserError
-from noisy_agents.rewards.base import EnvSpec, Transitions
-from noisy_agents.rewards.forward import WARMUP_STEPS, FeatureDynamicsReward, masked_mean
+from noisy_agents.rewards.base import Transitions
+from noisy_agents.rewards.forward import FeatureDynamicsReward, FeatureOptions, masked_mean
+from noisy_agents.rewards.options import option
 from noisy_agents.rewards.registry import register
+
+
+@dataclass(frozen=True)
+class DisagreementOptions(FeatureOptions):
+    """The reference's ensemble of 5, each model on 80% of every minibatch."""
+
+    ensemble_size: int = option(5, "forward models")
+    bootstrap_keep: float = option(0.8, "probability that a model trains on a row")
+
+    def check(self) -> None:
+        super().check()
+        if self.ensemble_size < 2:
+            raise UserError(
+                f"ensemble_size must be at least 2 to disagree, got {self.ensemble_size}"
+            )
+        self.within("bootstrap_keep", 0.0, 1.0)
 
 
 @register("disagreement")
@@ -21,38 +41,11 @@ class Disagreement(FeatureDynamicsReward):
     outcome is merely noisy, since all models learn the same mean there.
     """
 
-    def __init__(
-        self,
-        spec: EnvSpec,
-        device: torch.device,
-        seed: int = 0,
-        *,
-        ensemble_size: int = 5,
-        bootstrap_keep: float = 0.8,
-        feature_dim: int = 512,
-        hidden_dim: int = 512,
-        learning_rate: float = 1e-4,
-        epochs: int = 3,
-        minibatches: int = 4,
-        init_steps: int = WARMUP_STEPS,
-    ) -> None:
-        if ensemble_size < 2:
-            raise UserError(f"ensemble_size must be at least 2 to disagree, got {ensemble_size}")
-        if not 0.0 < bootstrap_keep <= 1.0:
-            raise UserError(f"bootstrap_keep must be in (0, 1], got {bootstrap_keep}")
-        self.bootstrap_keep = bootstrap_keep
-        super().__init__(
-            spec,
-            device,
-            seed,
-            feature_dim=feature_dim,
-            hidden_dim=hidden_dim,
-            ensemble_size=ensemble_size,
-            learning_rate=learning_rate,
-            epochs=epochs,
-            minibatches=minibatches,
-            init_steps=init_steps,
-        )
+    Options: ClassVar[type[DisagreementOptions]] = DisagreementOptions
+
+    @property
+    def ensemble_size(self) -> int:
+        return self.options.ensemble_size
 
     def _rewards(self, batch: Transitions, rows: torch.Tensor) -> torch.Tensor:
         inputs, _, _ = self._encode(batch, rows)
@@ -65,7 +58,8 @@ class Disagreement(FeatureDynamicsReward):
         errors = self._errors(predictions, next_features)
         # Summed, not averaged, over the ensemble, as the reference: each model's gradient is
         # then that of its own loss.
-        losses = [masked_mean(e, self.bootstrap_keep, self.generator) for e in errors]
+        keep = self.options.bootstrap_keep
+        losses = [masked_mean(e, keep, self.generator) for e in errors]
         return {"forward_loss": torch.stack(losses).sum()}
 
 

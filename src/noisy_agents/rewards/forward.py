@@ -15,6 +15,7 @@ import math
 from abc import abstractmethod
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import torch
@@ -25,6 +26,7 @@ from noisy_agents.audio import RunningStandardizer
 from noisy_agents.errors import UserError
 from noisy_agents.rewards.base import EnvSpec, IntrinsicReward, Transitions
 from noisy_agents.rewards.networks import ConvEncoder
+from noisy_agents.rewards.options import RewardOptions, option
 from noisy_agents.rewards.sound import BatchSoundFeatures
 
 #: Agent steps of random actions that fit the baselines' statistics before their rewards count:
@@ -140,6 +142,38 @@ def masked_mean(losses: torch.Tensor, keep: float, generator: torch.Generator) -
     return (mask * losses).sum() / mask.sum().clamp(min=1.0)
 
 
+@dataclass(frozen=True)
+class PredictionOptions(RewardOptions):
+    """What every baseline trains with."""
+
+    learning_rate: float = option(1e-4, "Adam step (both reference codes)")
+    epochs: int = option(3, "passes over each rollout")
+    minibatches: int = option(4, "minibatches per pass (4 of a 1,024-step rollout: PPO's 256)")
+    init_steps: int = option(WARMUP_STEPS, "random-action steps that fit the statistics first")
+
+    def check(self) -> None:
+        self.positive("learning_rate", "epochs", "minibatches", "init_steps")
+        for name in ("epochs", "minibatches", "init_steps"):
+            if not isinstance(getattr(self, name), int):
+                raise UserError(f"{name} must be a positive integer, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class FeatureOptions(PredictionOptions):
+    """ICM's, RF's and Disagreement's: large-scale curiosity's sizes."""
+
+    feature_dim: int = option(512, "encoder features")
+    hidden_dim: int = option(512, "forward (and inverse) models' width")
+
+    def check(self) -> None:
+        super().check()
+        if self.feature_dim < 1 or self.hidden_dim < 1:
+            raise UserError(
+                f"feature_dim and hidden_dim must be positive, got {self.feature_dim}, "
+                f"{self.hidden_dim}"
+            )
+
+
 class PredictionReward(IntrinsicReward):
     """Base of the baselines: warm-up, training loop, chunked rewards, sound inputs, checkpoints.
 
@@ -162,31 +196,10 @@ class PredictionReward(IntrinsicReward):
     #: shuffled rows.
     env_minibatches: ClassVar[bool] = False
 
-    def __init__(
-        self,
-        spec: EnvSpec,
-        device: torch.device,
-        seed: int,
-        *,
-        learning_rate: float,
-        epochs: int,
-        minibatches: int,
-        init_steps: int,
-    ) -> None:
-        super().__init__(spec, device, seed)
-        for option, value in (
-            ("epochs", epochs),
-            ("minibatches", minibatches),
-            ("init_steps", init_steps),
-        ):
-            if value < 1:
-                raise UserError(f"{option} must be a positive integer, got {value}")
-        if learning_rate <= 0:
-            raise UserError(f"learning_rate must be positive, got {learning_rate}")
-        self.learning_rate = learning_rate
-        self.epochs = epochs
-        self.minibatches = minibatches
-        self.init_steps = init_steps
+    Options: ClassVar[type[PredictionOptions]] = PredictionOptions
+
+    def __init__(self, spec: EnvSpec, device: torch.device, seed: int = 0, **options: Any) -> None:
+        super().__init__(spec, device, seed, **options)
         self.warmup_steps = 0
         self.generator = torch.Generator().manual_seed(seed)
         self.statistics: dict[str, RunningMeanStd] = {}
@@ -211,12 +224,12 @@ class PredictionReward(IntrinsicReward):
         for name in fixed:
             self.networks[name].requires_grad_(False)
         trainable = [p for p in self.networks.parameters() if p.requires_grad]
-        self.optimizer = torch.optim.Adam(trainable, lr=self.learning_rate)
+        self.optimizer = torch.optim.Adam(trainable, lr=self.options.learning_rate)
 
     @property
     def warming_up(self) -> bool:
         """True until ``init_steps`` agent steps have fitted the statistics."""
-        return self.warmup_steps < self.init_steps
+        return self.warmup_steps < self.options.init_steps
 
     @property
     def random_actions(self) -> bool:
@@ -262,11 +275,11 @@ class PredictionReward(IntrinsicReward):
             self.warmup_steps += len(batch)
             return {}
         self._fit_statistics(batch, warmup=False)
-        batch_size = math.ceil(len(batch) / self.minibatches)
+        batch_size = math.ceil(len(batch) / self.options.minibatches)
         history: list[dict[str, torch.Tensor]] = []
-        for _ in range(self.epochs):
+        for _ in range(self.options.epochs):
             minibatches = (
-                batch.env_minibatches(self.minibatches, self.generator)
+                batch.env_minibatches(self.options.minibatches, self.generator)
                 if self.env_minibatches
                 else batch.minibatches(batch_size, self.generator)
             )
@@ -322,33 +335,16 @@ class FeatureDynamicsReward(PredictionReward):
     #: Whether the encoder is trained (by the networks of :meth:`_feature_learners`).
     learns_features: ClassVar[bool] = False
 
-    def __init__(
-        self,
-        spec: EnvSpec,
-        device: torch.device,
-        seed: int,
-        *,
-        feature_dim: int,
-        hidden_dim: int,
-        ensemble_size: int,
-        learning_rate: float,
-        epochs: int,
-        minibatches: int,
-        init_steps: int,
-    ) -> None:
-        super().__init__(
-            spec,
-            device,
-            seed,
-            learning_rate=learning_rate,
-            epochs=epochs,
-            minibatches=minibatches,
-            init_steps=init_steps,
-        )
-        if feature_dim < 1 or hidden_dim < 1:
-            raise UserError(
-                f"feature_dim and hidden_dim must be positive, got {feature_dim}, {hidden_dim}"
-            )
+    @property
+    def ensemble_size(self) -> int:
+        """Forward models (one; Disagreement's option sets more)."""
+        return 1
+
+    Options: ClassVar[type[FeatureOptions]] = FeatureOptions
+
+    def __init__(self, spec: EnvSpec, device: torch.device, seed: int = 0, **options: Any) -> None:
+        super().__init__(spec, device, seed, **options)
+        feature_dim, hidden_dim = self.options.feature_dim, self.options.hidden_dim
         self.statistics["observations"] = RunningMeanStd(spec.observation_shape, device)
         with self.seeded():
             encoder = ConvEncoder(spec.observation_shape[0], feature_dim, activation=TFLeakyReLU)
@@ -356,7 +352,7 @@ class FeatureDynamicsReward(PredictionReward):
                 ResidualForwardModel(
                     feature_dim + self.sound_dim, spec.num_actions, feature_dim, hidden_dim
                 )
-                for _ in range(ensemble_size)
+                for _ in range(self.ensemble_size)
             )
             networks = {"encoder": glorot_init_(encoder), "dynamics": glorot_init_(dynamics)}
             networks.update(self._feature_learners(feature_dim, hidden_dim))

@@ -6,8 +6,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from noisy_agents.rewards.base import EnvSpec, Transitions
-from noisy_agents.rewards.forward import WARMUP_STEPS, FeatureDynamicsReward, glorot_init_
+from noisy_agents.rewards.base import Transitions
+from noisy_agents.rewards.forward import FeatureDynamicsReward, glorot_init_
 from noisy_agents.rewards.registry import register
 
 
@@ -18,40 +18,14 @@ class ICM(FeatureDynamicsReward):
     The encoder's features of ``s_t`` and ``s_{t+1}`` go to an MLP (``[f_t, f_t+1] -> hidden ->
     actions``) trained with cross-entropy on ``a_t``; the forward model sees those features with
     their gradient stopped, so only the inverse loss shapes them (large-scale curiosity's
-    ``feat_learning=idf``). Reward: squared forward error, mean over features. Options as
-    :class:`~noisy_agents.rewards.random_features.RandomFeatures`.
+    ``feat_learning=idf``). Reward: squared forward error, mean over features. Options:
+    :class:`~noisy_agents.rewards.forward.FeatureOptions` (large-scale curiosity's defaults).
     """
 
     learns_features = True
     # Minibatches of whole envs, as large-scale curiosity: a trained encoder then encodes each
     # frame once for s_t and s_{t+1} (rows of other envs would need a second pass).
     env_minibatches = True
-
-    def __init__(
-        self,
-        spec: EnvSpec,
-        device: torch.device,
-        seed: int = 0,
-        *,
-        feature_dim: int = 512,
-        hidden_dim: int = 512,
-        learning_rate: float = 1e-4,
-        epochs: int = 3,
-        minibatches: int = 4,
-        init_steps: int = WARMUP_STEPS,
-    ) -> None:
-        super().__init__(
-            spec,
-            device,
-            seed,
-            feature_dim=feature_dim,
-            hidden_dim=hidden_dim,
-            ensemble_size=1,
-            learning_rate=learning_rate,
-            epochs=epochs,
-            minibatches=minibatches,
-            init_steps=init_steps,
-        )
 
     def _feature_learners(self, feature_dim: int, hidden_dim: int) -> dict[str, nn.Module]:
         inverse = nn.Sequential(

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import difflib
-import inspect
-import math
 from collections.abc import Callable
 from typing import Any, TypeVar
 
@@ -35,14 +33,8 @@ register("ppo")(NoIntrinsicReward)
 
 
 def reward_options(name: str) -> dict[str, Any]:
-    """The keyword options of method ``name`` with their defaults."""
-    parameters = inspect.signature(reward_class(name).__init__).parameters
-    return {
-        key: p.default
-        for key, p in parameters.items()
-        if key not in ("self", "spec", "device", "seed")
-        and p.default is not inspect.Parameter.empty
-    }
+    """The options of method ``name`` with their defaults."""
+    return reward_class(name).Options.defaults()
 
 
 def reward_class(name: str) -> type[IntrinsicReward]:
@@ -63,26 +55,7 @@ def make_reward(
 
 
 def check_reward_options(name: str, options: dict[str, Any]) -> None:
-    """Raise :class:`UserError` if ``name`` is unknown, ``options`` has a key it does not take,
-    or a value of another type than the option's default (an int where a float is expected is
-    fine; floats must be finite). Ranges are each method's own checks, at construction."""
-    allowed = reward_options(name)
-    unknown = sorted(set(options) - set(allowed))
-    if unknown:
-        raise UserError(
-            f"method '{name}' has no option {', '.join(unknown)}; "
-            f"its options are: {', '.join(allowed) or 'none'}"
-        )
-    for key, value in options.items():
-        default = allowed[key]
-        expected = type(default)
-        fits = isinstance(value, expected) and isinstance(value, bool) == isinstance(default, bool)
-        if expected is float and isinstance(value, int) and not isinstance(value, bool):
-            fits = True
-        if not fits:
-            raise UserError(
-                f"option {key} of method '{name}' takes a {expected.__name__} "
-                f"(default {default!r}), got {value!r}"
-            )
-        if isinstance(value, float) and not math.isfinite(value):
-            raise UserError(f"option {key} of method '{name}' must be finite, got {value}")
+    """Raise :class:`UserError` if ``name`` is unknown, or ``options`` has a key it does not take,
+    a value of another type than the option's default (an int where a float is expected is
+    fine; floats must be finite) or out of the method's ranges."""
+    reward_class(name).Options.parse(name, options)

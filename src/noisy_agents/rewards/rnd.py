@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
 import torch
 from torch import nn
 
@@ -9,7 +12,7 @@ from noisy_agents.errors import UserError
 from noisy_agents.rewards.base import EnvSpec, Transitions
 from noisy_agents.rewards.forward import (
     REWARD_CHUNK,
-    WARMUP_STEPS,
+    PredictionOptions,
     PredictionReward,
     RunningMeanStd,
     TFLeakyReLU,
@@ -17,6 +20,7 @@ from noisy_agents.rewards.forward import (
     orthogonal_init_,
 )
 from noisy_agents.rewards.networks import ConvEncoder
+from noisy_agents.rewards.options import option
 from noisy_agents.rewards.registry import register
 
 
@@ -49,6 +53,25 @@ class RNDNetwork(nn.Module):
         return self.head(h)
 
 
+@dataclass(frozen=True)
+class RNDOptions(PredictionOptions):
+    """RND's reference defaults (Adam 1e-4, 4 epochs x 4 minibatches, 512-wide networks)."""
+
+    epochs: int = option(4, "passes over each rollout")
+    feature_dim: int = option(512, "target and predictor outputs")
+    hidden_dim: int = option(512, "predictor's hidden width")
+    predictor_proportion: float = option(1.0, "fraction of each rollout the predictor trains on")
+
+    def check(self) -> None:
+        super().check()
+        self.within("predictor_proportion", 0.0, 1.0)
+        if self.feature_dim < 1 or self.hidden_dim < 1:
+            raise UserError(
+                f"feature_dim and hidden_dim must be positive, got {self.feature_dim}, "
+                f"{self.hidden_dim}"
+            )
+
+
 @register("rnd")
 class RND(PredictionReward):
     """Random network distillation on the last frame of ``s_{t+1}``.
@@ -62,32 +85,11 @@ class RND(PredictionReward):
     reference code: Adam 1e-4, 4 epochs x 4 minibatches.
     """
 
-    def __init__(
-        self,
-        spec: EnvSpec,
-        device: torch.device,
-        seed: int = 0,
-        *,
-        feature_dim: int = 512,
-        hidden_dim: int = 512,
-        predictor_proportion: float = 1.0,
-        learning_rate: float = 1e-4,
-        epochs: int = 4,
-        minibatches: int = 4,
-        init_steps: int = WARMUP_STEPS,
-    ) -> None:
-        super().__init__(
-            spec,
-            device,
-            seed,
-            learning_rate=learning_rate,
-            epochs=epochs,
-            minibatches=minibatches,
-            init_steps=init_steps,
-        )
-        if not 0.0 < predictor_proportion <= 1.0:
-            raise UserError(f"predictor_proportion must be in (0, 1], got {predictor_proportion}")
-        self.predictor_proportion = predictor_proportion
+    Options: ClassVar[type[RNDOptions]] = RNDOptions
+
+    def __init__(self, spec: EnvSpec, device: torch.device, seed: int = 0, **options: Any) -> None:
+        super().__init__(spec, device, seed, **options)
+        feature_dim, hidden_dim = self.options.feature_dim, self.options.hidden_dim
         self.statistics["frames"] = RunningMeanStd((1, *spec.observation_shape[1:]), device)
         with self.seeded():
             target = RNDNetwork(feature_dim, hidden_dim, 0, self.sound_dim)
@@ -140,7 +142,8 @@ class RND(PredictionReward):
         sound = self._sound(batch, rows) if self.uses_sound else None
         prediction = self.networks["predictor"](frames.index_select(0, on_device), sound)
         errors = (prediction - targets.index_select(0, on_device)).square().mean(1)
-        return {"predictor_loss": masked_mean(errors, self.predictor_proportion, self.generator)}
+        keep = self.options.predictor_proportion
+        return {"predictor_loss": masked_mean(errors, keep, self.generator)}
 
 
 @register("rnd-sound")

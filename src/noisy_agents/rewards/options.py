@@ -1,0 +1,74 @@
+"""Typed options of the intrinsic rewards: one frozen dataclass per method, each field with its
+default and a one-line doc, checked when it is built (``--reward-option KEY=VALUE`` goes here)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from noisy_agents.errors import UserError
+
+
+def option(default: Any, help: str) -> Any:
+    """A field of a :class:`RewardOptions` dataclass with its doc (``--help-options`` shows it)."""
+    return field(default=default, metadata={"help": help})
+
+
+@dataclass(frozen=True)
+class RewardOptions:
+    """Base of every method's options; subclasses add fields and extend :meth:`check`."""
+
+    def __post_init__(self) -> None:
+        self.check()
+
+    def check(self) -> None:
+        """Raise :class:`UserError` for values the method cannot use."""
+
+    def positive(self, *names: str) -> None:
+        for name in names:
+            value = getattr(self, name)
+            if not value > 0:
+                raise UserError(f"{name} must be positive, got {value}")
+
+    def within(self, name: str, low: float, high: float) -> None:
+        """``low < value <= high``."""
+        value = getattr(self, name)
+        if not low < value <= high:
+            raise UserError(f"{name} must be in ({low:g}, {high:g}], got {value}")
+
+    @classmethod
+    def defaults(cls) -> dict[str, Any]:
+        return {f.name: f.default for f in dataclasses.fields(cls)}
+
+    @classmethod
+    def docs(cls) -> dict[str, str]:
+        return {f.name: f.metadata.get("help", "") for f in dataclasses.fields(cls)}
+
+    @classmethod
+    def parse(cls, method: str, values: dict[str, Any]) -> RewardOptions:
+        """``values`` (overrides of the defaults) checked for names, types and ranges."""
+        defaults = cls.defaults()
+        unknown = sorted(set(values) - set(defaults))
+        if unknown:
+            raise UserError(
+                f"method '{method}' has no option {', '.join(unknown)}; "
+                f"its options are: {', '.join(defaults) or 'none'}"
+            )
+        for key, value in values.items():
+            default = defaults[key]
+            expected = type(default)
+            fits = isinstance(value, expected) and isinstance(value, bool) == isinstance(
+                default, bool
+            )
+            if expected is float and isinstance(value, int) and not isinstance(value, bool):
+                fits = True
+            if not fits:
+                raise UserError(
+                    f"option {key} of method '{method}' takes a {expected.__name__} "
+                    f"(default {default!r}), got {value!r}"
+                )
+            if isinstance(value, float) and not math.isfinite(value):
+                raise UserError(f"option {key} of method '{method}' must be finite, got {value}")
+        return cls(**values)
