@@ -152,10 +152,11 @@ class PredictionOptions(RewardOptions):
     init_steps: int = option(WARMUP_STEPS, "random-action steps that fit the statistics first")
 
     def check(self) -> None:
-        self.positive("learning_rate", "epochs", "minibatches", "init_steps")
         for name in ("epochs", "minibatches", "init_steps"):
-            if not isinstance(getattr(self, name), int):
-                raise UserError(f"{name} must be a positive integer, got {getattr(self, name)}")
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise UserError(f"{name} must be a positive integer, got {value}")
+        self.positive("learning_rate")
 
 
 @dataclass(frozen=True)
