@@ -532,3 +532,53 @@ def test_help_options_lists_a_methods_options(capsys):
     assert "predictor_proportion 1.0" in out and "init_steps           10000" in out
     assert main(["train", "--method", "rdn", "--help-options"]) == 2
     assert "did you mean rnd" in error_line(capsys)
+
+
+def test_a_run_ends_with_a_summary_and_the_next_commands(tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    argv = [
+        "train",
+        *("--env", "Pong", "--num-envs", "2", "--rollout-steps", "32", "--steps", "192"),
+        *("--reward-option", "collect_steps=64", "--reward-option", "encoder_dim=32"),
+        *("--run-dir", str(run_dir), "--no-progress", "--torch-threads", "1"),
+    ]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "done: 192 steps in" in out and "steps/s" in out
+    assert "phase 1 (sound clustering): 64 steps, then" in out
+    assert f"noisy-agents evaluate {run_dir}" in out and f"--logdir {run_dir / 'tb'}" in out
+
+
+def test_anneal_lr_decays_the_learning_rate_to_the_last_update(tmp_path):
+    config = tiny_config(tmp_path, method="ppo", steps=128, anneal_lr=True)
+    run = RunDirectory.create(config.run_dir, config)
+    trainer = Trainer(config, run)
+    trainer.train()
+    # Update 2 of 2 ran at (1 - 1/2) of the rate.
+    assert trainer.optimizer.param_groups[0]["lr"] == pytest.approx(0.5 * config.learning_rate)
+
+
+def test_presets_then_flags_then_options(tmp_path):
+    from noisy_agents.cli import build_parser, config_from_args
+
+    argv = ["train", "--preset", "paper-hard", "--num-envs", "4", "--reward-option", "epochs=2"]
+    config = config_from_args(build_parser().parse_args(argv))
+    assert config.steps == 4_000_000 and config.extrinsic  # from the preset
+    assert config.num_envs == 4  # a flag beats the preset's 32
+    assert config.reward_options == {"epochs": 2}
+
+
+def test_aep_phase_one_ends_early_when_clusters_stop_growing():
+    from test_aep import SPEC, synthetic_batch
+
+    from noisy_agents.rewards import make_reward
+    from noisy_agents.rewards.aep import PREDICT
+
+    aep = make_reward("aep", SPEC, torch.device("cpu"), patience_steps=200, encoder_dim=32)
+    rng = np.random.default_rng(0)
+    for _ in range(3):  # three sounds, all heard at once: no new cluster after the first batch
+        batch = synthetic_batch(rng)
+        aep.compute(batch)
+        aep.update(batch)
+    # Patience of 200 steps ran out in the second 128-step batch, long before 10,000 steps.
+    assert aep.metrics()["phase"] == PREDICT and aep.collected_steps == 256

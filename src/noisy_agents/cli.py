@@ -15,6 +15,7 @@ from typing import Any
 from noisy_agents import __version__
 from noisy_agents.config import POSITIVE_INTS, PRESETS, TrainConfig, preset
 from noisy_agents.errors import UserError
+from noisy_agents.experiments.aggregate import run_summary
 
 #: ``--aep-*`` flags and the AEP option each sets.
 AEP_FLAGS = {
@@ -182,7 +183,7 @@ def run_train(args: argparse.Namespace) -> int:
     print(f"run directory: {run.path}")
     # A run stopped before its first checkpoint leaves a directory this command starts afresh.
     Trainer(config, run).train()
-    print(f"done: results in {run.path} (metrics.csv, episodes.csv, tb/, checkpoints/, events/)")
+    print(run_summary(run.path))
     return 0
 
 
@@ -201,7 +202,7 @@ def run_resume(args: argparse.Namespace) -> int:
         return 0
     print(f"resuming {run.path} at update {trainer.update} ({trainer.global_step} steps)")
     trainer.train()
-    print(f"done: results in {run.path}")
+    print(run_summary(run.path))
     return 0
 
 

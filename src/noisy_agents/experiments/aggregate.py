@@ -233,3 +233,33 @@ def mean_std(values: Iterable[float]) -> tuple[float, float, int]:
     if not len(finite):
         return math.nan, math.nan, 0
     return float(finite.mean()), float(finite.std()), len(finite)
+
+
+def run_summary(path: Path) -> str:
+    """What a finished (or stopped) run did, in a few lines, and the commands to look further."""
+    run = load_run(path)
+    steps = run.global_step
+    seconds = wall_seconds(run)
+    minutes, secs = divmod(round(seconds), 60) if math.isfinite(seconds) else (0, 0)
+    rate = steps / seconds if seconds else math.nan
+    lines = [f"done: {steps:,} steps in {minutes} min {secs:02d} s ({rate:.0f} steps/s), in {path}"]
+    phases = run.metrics.get("phase")
+    if phases is not None and len(phases) and np.nanmax(phases) >= 2:
+        batch = run.config.batch_size
+        collected = int(np.sum(phases == 1)) * batch
+        events = int(run.metrics["n_events"][-1])
+        lines.append(
+            f"  phase 1 (sound clustering): {collected:,} steps, then {events} event classes"
+        )
+    returns = run.episodes.get("extrinsic_return")
+    if returns is not None and len(returns):
+        recent = returns[-20:]
+        lines.append(
+            f"  extrinsic return: {np.mean(recent):.1f} over the last {len(recent)} of "
+            f"{len(returns)} episodes (best {np.max(returns):.1f})"
+        )
+    lines.append(
+        f"next: noisy-agents evaluate {path}  |  noisy-agents events {path}  |  "
+        f"tensorboard --logdir {path / 'tb'}"
+    )
+    return "\n".join(lines)
