@@ -11,6 +11,10 @@ from typing import Any
 from noisy_agents.errors import UserError
 
 
+#: How an option's type reads in an error line.
+TYPE_NAMES = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}
+
+
 def option(default: Any, help: str) -> Any:
     """A field of a :class:`RewardOptions` dataclass with its doc (``--help-options`` shows it)."""
     return field(default=default, metadata={"help": help})
@@ -66,7 +70,7 @@ class RewardOptions:
                 fits = True
             if not fits:
                 raise UserError(
-                    f"option {key} of method '{method}' takes a {expected.__name__} "
+                    f"option {key} of method '{method}' takes {TYPE_NAMES[expected]} "
                     f"(default {default!r}), got {value!r}"
                 )
             if isinstance(value, float) and not math.isfinite(value):
