@@ -10,7 +10,6 @@ from typing import Any
 
 from noisy_agents.errors import UserError
 
-
 #: How an option's type reads in an error line.
 TYPE_NAMES = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}
 
