@@ -49,7 +49,7 @@ def test_check_env_passes() -> None:
 def test_spaces_and_metadata() -> None:
     env = BilliardEnv()
     assert env.action_space.n == 9
-    assert env.observation_space["image"].shape == (4, 84, 84)
+    assert env.observation_space["image"].shape == (84, 84)  # envs.make stacks 4
     assert env.observation_space["sound"].shape == (CLIP_SAMPLES,)
     assert env.metadata["sound_sample_rate"] == SAMPLE_RATE == 44_100
     assert CLIP_SAMPLES == 2205  # 50 ms
@@ -202,7 +202,7 @@ def test_render_gives_rgb_frame() -> None:
     env.close()
 
 
-def audio_track(path: str) -> np.ndarray:
+def audio_track(path: str, sample_rate: int = SAMPLE_RATE) -> np.ndarray:
     command = [
         imageio_ffmpeg.get_ffmpeg_exe(),
         "-loglevel",
@@ -213,7 +213,7 @@ def audio_track(path: str) -> np.ndarray:
         "-ac",
         "1",
         "-ar",
-        str(SAMPLE_RATE),
+        str(sample_rate),
         "-f",
         "s16le",
         "pipe:1",

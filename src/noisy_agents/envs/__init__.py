@@ -1,8 +1,10 @@
-"""Environments that hear: :func:`make` builds vectorised Atari games or the Billiard world.
+"""Environments that hear: :func:`make` builds vectorised Atari games, ViZDoom scenarios, the
+Billiard world, or any registered Gymnasium env whose observation holds an image and a sound.
 
 Every environment observes ``{"image": uint8 (4, 84, 84), "sound": float32 (n_samples,)}``, where
 ``sound`` is all the audio the last agent step produced, in [-1, 1]; the vector env stacks them
 along a leading ``num_envs`` axis. ``envs.metadata["sound_sample_rate"]`` gives the audio rate.
+All of them reach that observation through :func:`noisy_agents.envs.hearing.hearing`.
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv, VectorEnv
 
+from noisy_agents.envs.doom import DOOM_SCENARIOS, make_doom_env, resolve_scenario
+from noisy_agents.envs.hearing import hearing
 from noisy_agents.envs.sharded import ShardedVectorEnv
 from noisy_agents.errors import UserError
 
@@ -70,19 +74,31 @@ def _display_name(rom_id: str) -> str:
 
 
 def resolve_env_name(name: str) -> tuple[str, str]:
-    """Map a user's name to ``("atari", rom_id)`` or ``("billiard", "Billiard")``.
+    """Map a user's name to ``(kind, name)``: ``("atari", rom_id)``, ``("doom", scenario)``,
+    ``("billiard", "Billiard")`` or ``("gymnasium", env_id)``.
 
-    Accepts the paper's spelling (``MsPacman``), ale-py ROM ids (``ms_pacman``) and Gymnasium ids
-    (``ALE/MsPacman-v5``). Raises :class:`UserError` with close matches for an unknown name.
+    Accepts the paper's spelling (``MsPacman``), ale-py ROM ids (``ms_pacman``), ALE's Gymnasium
+    ids (``ALE/MsPacman-v5``), ``Doom/<Scenario>`` (:data:`DOOM_SCENARIOS`), and any other
+    registered Gymnasium id, also as ``module:EnvId`` (the module is imported to register it).
+    Raises :class:`UserError` with close matches for an unknown name.
     """
     stripped = re.sub(r"^ALE/|-v\d+$", "", name.strip())
     if _canonical(stripped) == _canonical(BILLIARD):
         return "billiard", BILLIARD
+    scenario = resolve_scenario(name)
+    if scenario is not None:
+        return "doom", scenario
     rom_ids = _atari_rom_ids()
     rom_id = rom_ids.get(_canonical(stripped))
     if rom_id is not None:
         return "atari", rom_id
-    known = [BILLIARD] + [_display_name(r) for r in rom_ids.values()]
+    if _is_gymnasium_id(name.strip()):
+        return "gymnasium", name.strip()
+    known = (
+        [BILLIARD]
+        + [f"Doom/{s}" for s in DOOM_SCENARIOS]
+        + [_display_name(r) for r in rom_ids.values()]
+    )
     by_canonical = {_canonical(k): k for k in known}
     close = difflib.get_close_matches(_canonical(stripped), list(by_canonical), n=3, cutoff=0.6)
     suggestion = ", ".join(by_canonical[c] for c in close) or ", ".join(
@@ -91,10 +107,19 @@ def resolve_env_name(name: str) -> tuple[str, str]:
     raise UserError(f"unknown environment '{name}'; did you mean {suggestion}?")
 
 
+def _is_gymnasium_id(name: str) -> bool:
+    if ":" in name:
+        return True  # gym.make imports the module, which registers the id
+    return name in gym.registry
+
+
 def make_single_env(name: str, **options: Any) -> gym.Env:
     """One (unvectorised) environment with episode statistics of the extrinsic reward in ``info``.
 
-    ``options`` go to :func:`noisy_agents.envs.atari.make_atari_env` or to the Billiard world.
+    ``options`` go to :func:`noisy_agents.envs.atari.make_atari_env`,
+    :func:`noisy_agents.envs.doom.make_doom_env` or the Billiard world. For a Gymnasium id,
+    ``image_key``, ``sound_key``, ``sample_rate``, ``image_size`` and ``frame_stack`` go to
+    :func:`~noisy_agents.envs.hearing.hearing` and the rest to ``gym.make``.
     """
     kind, resolved = resolve_env_name(name)
     try:
@@ -102,13 +127,30 @@ def make_single_env(name: str, **options: Any) -> gym.Env:
             from noisy_agents.envs.atari import make_atari_env
 
             env = make_atari_env(resolved, **options)
-        else:
+        elif kind == "doom":
+            env = make_doom_env(resolved, **options)
+        elif kind == "billiard":
             from noisy_agents.envs.physics import BilliardEnv
 
-            env = BilliardEnv(**options)
+            env = hearing(BilliardEnv(**options))
+        else:
+            env = _make_gymnasium_env(resolved, options)
     except TypeError as exc:
         raise UserError(f"bad option for environment '{name}': {exc}") from exc
     return gym.wrappers.RecordEpisodeStatistics(env)
+
+
+HEARING_OPTIONS = ("image_key", "sound_key", "sample_rate", "image_size", "frame_stack")
+
+
+def _make_gymnasium_env(env_id: str, options: dict[str, Any]) -> gym.Env:
+    hearing_options = {k: v for k, v in options.items() if k in HEARING_OPTIONS}
+    make_options = {k: v for k, v in options.items() if k not in HEARING_OPTIONS}
+    try:
+        env = gym.make(env_id, **make_options)
+    except (gym.error.Error, ModuleNotFoundError) as exc:
+        raise UserError(f"cannot make Gymnasium env '{env_id}': {exc}") from exc
+    return hearing(env, **hearing_options)
 
 
 def make(
@@ -123,15 +165,17 @@ def make(
     """A Gymnasium vector env of ``num_envs`` copies of ``name`` that hear.
 
     Args:
-        name: an Atari game as the paper writes it (``Frostbite``), an ale-py ROM id, a Gymnasium
-            id (``ALE/Frostbite-v5``), or ``Billiard``.
+        name: an Atari game as the paper writes it (``Frostbite``), an ale-py ROM id, ALE's
+            Gymnasium id (``ALE/Frostbite-v5``), ``Doom/<Scenario>``, ``Billiard``, or a
+            registered Gymnasium id that hears (see :mod:`noisy_agents.envs.hearing`).
         num_envs: number of parallel environments.
         seed: the run's seed; environment ``i`` gets ``env_seeds(seed, num_envs)[i]`` on the first
             reset.
         vectorization: ``"sync"`` (one process), ``"async"`` (one subprocess per env) or
             ``"shards"`` (``num_shards`` groups stepped at once, one in this process).
         num_shards: for ``"shards"``; default one per available core, at most ``num_envs``.
-        **options: per-environment options, e.g. ``sticky_actions=0.0`` or ``noop_max=0``.
+        **options: per-environment options, e.g. ``sticky_actions=0.0`` or ``noop_max=0``; for
+            a Gymnasium id, ``image_key``/``sound_key``/``sample_rate`` name its observation.
 
     Autoreset uses ``AutoresetMode.SAME_STEP``: the step that ends an episode returns the first
     observation of the next one, and the true last observation is in ``info["final_obs"]``, so

@@ -17,22 +17,16 @@ from __future__ import annotations
 
 from typing import Any
 
-import cv2
 import gymnasium as gym
 import numpy as np
 from ale_py.env import AtariEnv
 from gymnasium import spaces
 
+from noisy_agents.envs.hearing import audio_to_float, hearing
 from noisy_agents.errors import UserError
 
 ATARI_SAMPLE_RATE = 31_400
 SAMPLES_PER_FRAME = 512
-IMAGE_SIZE = 84
-
-
-def uint8_audio_to_float(samples: np.ndarray) -> np.ndarray:
-    """ALE's unsigned 8-bit samples (silence at 128) as float32 in [-1, 1]."""
-    return (samples.astype(np.float32) - 128.0) / 128.0
 
 
 class NoopReset(gym.Wrapper):
@@ -99,39 +93,9 @@ class AudioFrameSkip(gym.Wrapper):
                 break
         truncated = ale.game_truncated()
         image = np.maximum(self._frames[0], self._frames[1])
-        sound = uint8_audio_to_float(self._audio.reshape(-1))
+        sound = audio_to_float(self._audio.reshape(-1))
         info = {"lives": ale.lives(), "episode_frame_number": ale.getEpisodeFrameNumber()}
         return {"image": image, "sound": sound}, total_reward, terminated, truncated, info
-
-
-class ResizeAndStackImages(gym.ObservationWrapper):
-    """Resize ``image`` to 84x84 (area interpolation) and stack the last ``stack`` of them.
-
-    One wrapper for both because the dict observation rules out gymnasium's Box-only
-    ``FrameStackObservation``; the stack is a ring buffer rolled once per step.
-    """
-
-    def __init__(self, env: gym.Env, size: int = IMAGE_SIZE, stack: int = 4) -> None:
-        super().__init__(env)
-        self.size = size
-        self._stack = np.zeros((stack, size, size), dtype=np.uint8)
-        self.observation_space = spaces.Dict(
-            image=spaces.Box(0, 255, shape=(stack, size, size), dtype=np.uint8),
-            sound=env.observation_space["sound"],
-        )
-
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        obs, info = self.env.reset(seed=seed, options=options)
-        self._stack[:] = self._resize(obs["image"])
-        return {"image": self._stack.copy(), "sound": obs["sound"]}, info
-
-    def observation(self, observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        self._stack[:-1] = self._stack[1:]
-        self._stack[-1] = self._resize(observation["image"])
-        return {"image": self._stack.copy(), "sound": observation["sound"]}
-
-    def _resize(self, image: np.ndarray) -> np.ndarray:
-        return cv2.resize(image, (self.size, self.size), interpolation=cv2.INTER_AREA)
 
 
 def make_atari_env(
@@ -174,11 +138,7 @@ def make_atari_env(
     )
     env = NoopReset(env, noop_max=noop_max)
     env = AudioFrameSkip(env, skip=frame_skip)
-    env = ResizeAndStackImages(env)
+    env = hearing(env, sample_rate=ATARI_SAMPLE_RATE)
     env = gym.wrappers.TimeLimit(env, max_episode_steps=max_episode_steps)
-    env.metadata = {
-        **env.metadata,
-        "sound_sample_rate": ATARI_SAMPLE_RATE,
-        "sound_clip_seconds": frame_skip / 60.0,
-    }
+    env.metadata = {**env.metadata, "sound_clip_seconds": frame_skip / 60.0}
     return env

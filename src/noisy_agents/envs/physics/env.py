@@ -21,7 +21,6 @@ SAMPLE_RATE = 44_100
 CONTROL_REPEAT = 4
 STEP_SECONDS = CONTROL_REPEAT * TIME_STEP_S
 CLIP_SAMPLES = round(STEP_SECONDS * SAMPLE_RATE)
-FRAME_STACK = 4
 FRAME_SIZE = 84
 #: Physics steps run at reset before the first observation, so that the bodies' first touch of
 #: the felt is neither heard nor seen.
@@ -42,9 +41,10 @@ class BilliardEnv(gym.Env[dict[str, np.ndarray], int]):
 
     Collisions make modal impact sounds that depend on both bodies' materials and on how hard they
     hit (see :mod:`noisy_agents.envs.physics.impact_sound`). The observation is
-    ``{"image": uint8 (4, 84, 84), "sound": float32 (2205,)}``: the last 4 grayscale frames from a
-    fixed angled camera, one per agent step, and the 50 ms of audio at 44,100 Hz that this step
-    produced, including the tails of earlier impacts. The extrinsic reward is always 0.
+    ``{"image": uint8 (84, 84), "sound": float32 (2205,)}``: the grayscale frame of a fixed angled
+    camera and the 50 ms of audio at 44,100 Hz that this step produced, including the tails of
+    earlier impacts. The extrinsic reward is always 0. ``envs.make("Billiard")`` stacks the last
+    4 frames with :func:`noisy_agents.envs.hearing.hearing`, as for every env that hears.
 
     Args:
         num_objects: number of movable objects (1 to 8), placed by the seed.
@@ -81,12 +81,11 @@ class BilliardEnv(gym.Env[dict[str, np.ndarray], int]):
         self.render_size = (int(render_size[0]), int(render_size[1]))
         self.action_space = spaces.Discrete(len(ACTION_DIRECTIONS))
         self.observation_space = spaces.Dict(
-            image=spaces.Box(0, 255, (FRAME_STACK, FRAME_SIZE, FRAME_SIZE), np.uint8),
+            image=spaces.Box(0, 255, (FRAME_SIZE, FRAME_SIZE), np.uint8),
             sound=spaces.Box(-1.0, 1.0, (CLIP_SAMPLES,), np.float32),
         )
         self.synth = ImpactSynth(SAMPLE_RATE, CLIP_SAMPLES, gain=SOUND_GAIN)
         self.world = BilliardWorld(self.synth, num_objects, materials)
-        self._frames = np.zeros((FRAME_STACK, FRAME_SIZE, FRAME_SIZE), dtype=np.uint8)
         self._steps = 0
         self._episode_collisions = 0
 
@@ -100,8 +99,7 @@ class BilliardEnv(gym.Env[dict[str, np.ndarray], int]):
         self.synth.reset()
         self._steps = 0
         self._episode_collisions = 0
-        self._frames[:] = self._gray_frame()
-        obs = {"image": self._frames.copy(), "sound": np.zeros(CLIP_SAMPLES, dtype=np.float32)}
+        obs = {"image": self._gray_frame(), "sound": np.zeros(CLIP_SAMPLES, dtype=np.float32)}
         return obs, self._info([])
 
     def step(self, action: int) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
@@ -118,9 +116,7 @@ class BilliardEnv(gym.Env[dict[str, np.ndarray], int]):
                 collisions.append(hit)
         self._steps += 1
         self._episode_collisions += len(collisions)
-        self._frames[:-1] = self._frames[1:]
-        self._frames[-1] = self._gray_frame()
-        obs = {"image": self._frames.copy(), "sound": self.synth.pop_clip()}
+        obs = {"image": self._gray_frame(), "sound": self.synth.pop_clip()}
         truncated = self._steps >= self.max_episode_steps
         return obs, 0.0, False, truncated, self._info(collisions)
 

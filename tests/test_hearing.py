@@ -1,0 +1,149 @@
+"""Any Gymnasium env that hears: the hearing() wrapper, registered ids through make and train,
+and the guide's example env (docs/hearing-envs.md) trained end to end."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from noisy_agents.cli import main
+from noisy_agents.envs import make, make_single_env
+from noisy_agents.envs.hearing import HearingObservation, audio_to_float, hearing
+from noisy_agents.errors import UserError
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "wall_beep.py"
+LEFT, RIGHT, STAY = 3, 4, 0
+
+
+@pytest.fixture(scope="module")
+def wall_beep():
+    spec = importlib.util.spec_from_file_location("wall_beep", EXAMPLE)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["wall_beep"] = module
+    spec.loader.exec_module(module)  # registers WallBeep-v0
+    yield module
+    gym.registry.pop("WallBeep-v0")
+    del sys.modules["wall_beep"]
+
+
+def dominant_hz(clip: np.ndarray, sample_rate: int) -> float:
+    spectrum = np.abs(np.fft.rfft(clip))
+    return float(np.fft.rfftfreq(clip.shape[0], 1.0 / sample_rate)[spectrum.argmax()])
+
+
+def test_rgb_image_and_stereo_int16_sound_become_the_standard_observation(wall_beep):
+    env = hearing(wall_beep.WallBeepEnv(), image_key="pixels", sound_key="audio")
+    assert env.observation_space["image"].shape == (4, 84, 84)
+    assert env.observation_space["sound"].shape == (wall_beep.CLIP_SAMPLES,)
+    assert env.metadata["sound_sample_rate"] == wall_beep.SAMPLE_RATE
+    obs, _ = env.reset(seed=0)
+    assert obs["image"].dtype == np.uint8 and obs["sound"].dtype == np.float32
+    assert obs["image"].shape == (4, 84, 84) and not obs["sound"].any()
+    # Drive left until the left wall beeps: 440 Hz, only in the left channel, so the mono mix
+    # peaks at half the tone's 0.5 amplitude.
+    for _ in range(30):
+        obs, _, _, _, info = env.step(LEFT)
+        if info["walls_touched"]:
+            break
+    assert info["walls_touched"] == 1
+    assert dominant_hz(obs["sound"], wall_beep.SAMPLE_RATE) == pytest.approx(440, abs=20)
+    assert np.abs(obs["sound"]).max() == pytest.approx(0.25, abs=0.01)
+    quiet, *_ = env.step(RIGHT)
+    assert not quiet["sound"].any()
+    # The dot moved: the newest frame differs from the oldest in the stack.
+    assert (quiet["image"][-1] != quiet["image"][0]).any()
+    for _ in range(40):
+        obs, _, _, _, info = env.step(RIGHT)
+        if info["walls_touched"]:
+            break
+    assert dominant_hz(obs["sound"], wall_beep.SAMPLE_RATE) == pytest.approx(660, abs=20)
+
+
+def test_audio_conversions():
+    np.testing.assert_allclose(audio_to_float(np.array([-32768, 0, 16384], np.int16)), [-1, 0, 0.5])
+    np.testing.assert_allclose(audio_to_float(np.array([0, 128, 192], np.uint8)), [-1, 0, 0.5])
+    floats = np.array([0.1, -0.2], np.float32)
+    assert audio_to_float(floats) is floats  # ALE's clips are not copied
+
+
+def test_channel_first_gray_image_and_sound(wall_beep):
+    class ChannelFirst(gym.ObservationWrapper):
+        def __init__(self, env):
+            super().__init__(env)
+            self.observation_space = gym.spaces.Dict(
+                view=gym.spaces.Box(0, 255, (1, 64, 64), np.uint8),
+                noise=gym.spaces.Box(-1.0, 1.0, (2, wall_beep.CLIP_SAMPLES), np.float64),
+            )
+
+        def observation(self, obs):
+            gray = obs["pixels"].mean(axis=2).astype(np.uint8)[None]
+            return {"view": gray, "noise": obs["audio"].T / 32768.0}
+
+    env = hearing(ChannelFirst(wall_beep.WallBeepEnv()), image_key="view", sound_key="noise")
+    obs, _ = env.reset(seed=1)
+    assert obs["image"].shape == (4, 84, 84) and obs["sound"].shape == (wall_beep.CLIP_SAMPLES,)
+    assert obs["sound"].dtype == np.float32
+
+
+def test_registered_id_through_make_with_its_keys(wall_beep):
+    envs = make("WallBeep-v0", num_envs=2, seed=0, image_key="pixels", sound_key="audio")
+    obs, _ = envs.reset()
+    assert obs["image"].shape == (2, 4, 84, 84) and obs["sound"].shape == (2, 800)
+    assert envs.metadata["sound_sample_rate"] == 16_000
+    ended = False
+    for _ in range(201):
+        obs, _, terminated, truncated, info = envs.step(np.array([LEFT, STAY]))
+        ended |= bool(truncated.any())
+    assert ended, "the registration's 200-step time limit ends the episodes"
+    envs.close()
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({}, "no image entry 'image' in the observation (it has pixels, audio)"),
+        ({"image_key": "pixels"}, "no sound entry 'sound'"),
+        ({"image_key": "audio", "sound_key": "pixels"}, "the image entry must be a uint8 Box"),
+        ({"image_key": "pixels", "sound_key": "audio", "frame_stack": 0}, "frame_stack must be"),
+    ],
+)
+def test_bad_keys_are_one_line_errors(wall_beep, options, message):
+    with pytest.raises(UserError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        make_single_env("WallBeep-v0", **options)
+
+
+def test_unknown_sample_rate_is_an_error(wall_beep):
+    env = wall_beep.WallBeepEnv()
+    env.metadata = {}
+    with pytest.raises(UserError, match="sample_rate=<Hz>"):
+        hearing(env, image_key="pixels", sound_key="audio")
+
+
+def test_cli_refuses_an_env_without_its_keys_before_creating_anything(wall_beep, tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    code = main(["train", "--env", "WallBeep-v0", "--steps", "64", "--run-dir", str(run_dir)])
+    assert code == 2 and not run_dir.exists()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: no image entry 'image'")
+
+
+def test_atari_billiard_and_doom_take_the_same_path():
+    for name in ("Pong", "Billiard", "Doom/Basic"):
+        env = make_single_env(name)
+        layers = []
+        while isinstance(env, gym.Wrapper):
+            layers.append(type(env))
+            env = env.env
+        assert HearingObservation in layers, name
+
+
+def test_guide_example_trains_aep_and_hears_the_walls(wall_beep, tmp_path, capsys):
+    wall_beep.main(["--steps", "2048", "--run-dir", str(tmp_path / "run")])
+    # Silence plus four walls of distinct pitch (and corners, where two beep at once).
+    found = int(capsys.readouterr().out.split("AEP found ")[1].split()[0])
+    assert found >= 4
