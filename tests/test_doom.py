@@ -11,6 +11,7 @@ from noisy_agents.cli import main
 from noisy_agents.config import TrainConfig
 from noisy_agents.envs import doom, make, make_single_env
 from noisy_agents.errors import UserError
+from noisy_agents.experiments.spec import load_sweep
 
 NOOP = 0
 
@@ -147,3 +148,12 @@ def test_record_writes_the_doom_sound_track(tmp_path):
     assert main(["record", str(run_dir), "--out", str(out), "--steps", "40"]) == 0
     audio = audio_track(str(out), sample_rate=22_050)
     assert abs(audio.shape[0] / 22_050 - 40 * 4 / 35) < 0.2
+
+
+def test_sweeps_keep_doom_runs_in_a_plain_directory():
+    sweep = load_sweep("cpu-doom")
+    assert [run.name for run in sweep.runs][:2] == [
+        "Doom-DefendTheCenter/aep/seed0",
+        "Doom-DefendTheCenter/aep/seed1",
+    ]
+    assert sweep.runs[0].config.env == "Doom/DefendTheCenter"

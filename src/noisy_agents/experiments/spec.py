@@ -153,7 +153,7 @@ def parse_sweep(document: Any, source: str, default_name: str) -> Sweep:
     if metric not in METRICS:
         raise fail("metric", f"must be one of {', '.join(METRICS)}, got {metric!r}")
 
-    envs = _names(document, "envs", fail)
+    envs = _names(document, "envs", fail, directory=env_directory)
     for env in envs:
         try:
             resolve_env_name(env)
@@ -202,20 +202,31 @@ def parse_sweep(document: Any, source: str, default_name: str) -> Sweep:
                     raise fail(key, str(exc)) from None
                 except TypeError as exc:  # a value of the wrong type that validate() trips on
                     raise fail(key, f"bad value ({exc})") from None
-                runs.append(RunSpec(f"{env}/{method}/seed{seed}", config))
+                runs.append(RunSpec(f"{env_directory(env)}/{method}/seed{seed}", config))
     name = document.get("name", default_name)
     check_path_name(str(name), lambda message: fail("name", message))
     return Sweep(str(name), str(document.get("description", "")), metric, tuple(runs), source)
 
 
-def _names(document: dict[str, Any], key: str, fail: Any) -> list[str]:
+def env_directory(env: str) -> str:
+    """A sweep's directory for ``env``: ``Doom/DefendTheCenter`` -> ``Doom-DefendTheCenter``,
+    ``my_pkg:Beep-v0`` -> ``my_pkg-Beep-v0`` (names with ``/`` or ``:`` are real env names).
+    A name with ``..``, a backslash or a leading ``/`` keeps them, so that the check refuses it."""
+    if ".." in env or "\\" in env or env.startswith("/"):
+        return env
+    return env.replace("/", "-").replace(":", "-")
+
+
+def _names(
+    document: dict[str, Any], key: str, fail: Any, directory: Any = lambda name: name
+) -> list[str]:
     values = document.get(key)
     if not isinstance(values, list) or not values or not all(isinstance(v, str) for v in values):
         raise fail(key, "must be a non-empty list of names")
     if len(set(values)) != len(values):
         raise fail(key, "lists a name twice")
     for value in values:
-        check_path_name(value, lambda message: fail(key, message))
+        check_path_name(directory(value), lambda message: fail(key, message))
     return values
 
 
