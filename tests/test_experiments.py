@@ -292,3 +292,37 @@ def test_committed_results_page_is_what_report_makes_of_the_committed_runs(tmp_p
     )
     for image in re.findall(r"\]\(([^)]+\.png)\)", committed):
         assert (root / "docs" / image).is_file(), image
+
+
+def test_config_json_records_every_option_and_comparisons_use_resolved_values(tmp_path):
+    from noisy_agents.rewards import reward_class
+
+    config = TrainConfig(
+        env="Pong", method="rnd", reward_options={"epochs": 2}, run_dir=str(tmp_path)
+    )
+    run = RunDirectory.create(config.run_dir, config)
+    saved = json.loads(run.config_path.read_text())
+    defaults = reward_class("rnd").Options.defaults()
+    assert saved["reward_options"] == {**defaults, "epochs": 2}
+    assert saved["env_options"] == {
+        "frame_skip": 4,
+        "sticky_actions": 0.25,
+        "noop_max": 30,
+        "max_episode_steps": 4500,
+        "full_action_space": False,
+    }
+    # The same overrides are the same experiment as their resolved record, and as a record of
+    # overrides only (runs saved before options were resolved) ...
+    assert config.differences(run.config()) == []
+    assert config.differences(dataclasses.replace(config, reward_options={"epochs": 2})) == []
+    # ... while a default that has changed since the run is another experiment.
+    saved["reward_options"]["learning_rate"] = 5e-4
+    saved["env_options"]["noop_max"] = 0
+    run.config_path.write_text(json.dumps(saved))
+    assert config.differences(run.config()) == [
+        "env_options.noop_max",
+        "reward_options.learning_rate",
+    ]
+    result = train_run("Pong/rnd/seed0", config, run.path)
+    assert result.status == "failed"
+    assert "differs in: env_options.noop_max, reward_options.learning_rate" in result.error

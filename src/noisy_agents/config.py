@@ -157,10 +157,43 @@ class TrainConfig:
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
+    def resolved(self) -> TrainConfig:
+        """This config with every option of the method and of the env filled in, defaults
+        included: what a run saves, so that its config.json says what ran even after a default
+        changes. Idempotent; comparisons go through it."""
+        from noisy_agents.envs import resolved_env_options
+        from noisy_agents.rewards import reward_class
+
+        options = reward_class(self.method).Options.parse(self.method, self.reward_options)
+        # Through JSON, so that tuples compare equal to what a saved config.json reads back.
+        filled = json.loads(
+            json.dumps(
+                {
+                    "reward_options": asdict(options),
+                    "env_options": resolved_env_options(self.env, self.env_options),
+                }
+            )
+        )
+        return dataclasses.replace(self, **filled)
+
     def differences(self, other: TrainConfig) -> list[str]:
-        """Keys, runtime ones aside, whose values differ: non-empty means another experiment."""
-        mine, theirs = self.to_dict(), other.to_dict()
-        return sorted(k for k in mine if k not in RUNTIME_KEYS and mine[k] != theirs[k])
+        """Keys, runtime ones aside, whose resolved values differ (``reward_options.max_events``
+        for one option): non-empty means another experiment. A run saved with overrides only
+        is compared with today's defaults filled in."""
+        mine, theirs = self.resolved().to_dict(), other.resolved().to_dict()
+        changed = []
+        for key in sorted(mine):
+            if key in RUNTIME_KEYS or mine[key] == theirs[key]:
+                continue
+            if isinstance(mine[key], dict) and isinstance(theirs[key], dict):
+                changed += [
+                    f"{key}.{name}"
+                    for name in sorted(set(mine[key]) | set(theirs[key]))
+                    if mine[key].get(name) != theirs[key].get(name)
+                ]
+            else:
+                changed.append(key)
+        return changed
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> TrainConfig:
@@ -183,6 +216,8 @@ class TrainConfig:
             raise UserError(
                 f"{path} is not valid JSON ({exc}); the run directory is corrupt"
             ) from None
+        if not isinstance(values, dict):
+            raise UserError(f"{path} does not hold a config; the run directory is corrupt")
         return cls.from_dict(values)
 
 

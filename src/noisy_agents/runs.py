@@ -2,7 +2,8 @@
 
 Layout::
 
-    config.json          everything needed to rerun (a TrainConfig)
+    config.json          everything needed to rerun (a TrainConfig, every method and env option
+                         resolved: defaults filled in)
     metrics.csv          one row per update
     episodes.csv         one row per finished episode
     tb/                  TensorBoard scalars
@@ -135,7 +136,7 @@ class RunDirectory:
                 directory.mkdir(parents=True, exist_ok=True)
             for log in (run.path / "metrics.csv", run.path / "episodes.csv"):
                 log.unlink(missing_ok=True)  # a failed start's partial logs
-            config.save(run.config_path)
+            config.resolved().save(run.config_path)
         except OSError as exc:
             raise UserError(f"cannot write the run directory {run.path}: {exc.strerror}") from None
         return run

@@ -10,6 +10,7 @@ All of them reach that observation through :func:`noisy_agents.envs.hearing.hear
 from __future__ import annotations
 
 import difflib
+import inspect
 import os
 import re
 from collections.abc import Callable
@@ -141,6 +142,37 @@ def make_single_env(name: str, **options: Any) -> gym.Env:
 
 
 HEARING_OPTIONS = ("image_key", "sound_key", "sample_rate", "image_size", "frame_stack")
+#: Options that change how a run is watched, not what it trains on.
+DISPLAY_OPTIONS = ("render_mode", "render_size")
+
+
+def resolved_env_options(name: str, options: dict[str, Any]) -> dict[str, Any]:
+    """``options`` with every default of ``name``'s env filled in (display options aside).
+
+    For a Gymnasium id: the hearing options and the registration's keyword arguments.
+    """
+    kind, resolved = resolve_env_name(name)
+    if kind == "gymnasium":
+        defaults = {
+            key: parameter.default
+            for key, parameter in inspect.signature(hearing).parameters.items()
+            if key in HEARING_OPTIONS
+        }
+        if ":" not in resolved:
+            defaults |= dict(gym.spec(resolved).kwargs)
+        return {**defaults, **options}
+    if kind == "atari":
+        from noisy_agents.envs.atari import make_atari_env as factory
+    elif kind == "doom":
+        factory = make_doom_env
+    else:
+        from noisy_agents.envs.physics import BilliardEnv as factory
+    defaults = {
+        key: parameter.default
+        for key, parameter in inspect.signature(factory).parameters.items()
+        if parameter.default is not inspect.Parameter.empty and key not in DISPLAY_OPTIONS
+    }
+    return {**defaults, **options}
 
 
 def _make_gymnasium_env(env_id: str, options: dict[str, Any]) -> gym.Env:
