@@ -326,3 +326,15 @@ def test_config_json_records_every_option_and_comparisons_use_resolved_values(tm
     result = train_run("Pong/rnd/seed0", config, run.path)
     assert result.status == "failed"
     assert "differs in: env_options.noop_max, reward_options.learning_rate" in result.error
+
+
+def test_sweep_yaml_reads_exponent_floats_as_flags_do(tmp_path):
+    path = tmp_path / "sweep.yaml"
+    path.write_text(
+        "envs: [Pong]\nmethods: [rnd]\ntrain:\n  learning_rate: 1e-4\n  steps: 64\n"
+        "  reward_options: {learning_rate: 5E-5}\n"
+    )
+    (run,) = load_sweep(str(path)).runs
+    assert run.config.learning_rate == 1e-4  # PyYAML alone reads the string '1e-4'
+    assert run.config.reward_options == {"learning_rate": 5e-5}
+    assert run.config.steps == 64

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -118,6 +119,18 @@ def list_presets() -> list[tuple[str, str]]:
     return [(name, load_sweep(name).description) for name in sorted(preset_files())]
 
 
+class SweepLoader(yaml.SafeLoader):
+    """PyYAML's safe loader reading floats as YAML 1.2 and flags do: PyYAML (YAML 1.1) reads
+    ``1e-2`` or ``3e-4`` as strings, since it wants a dot in every float."""
+
+
+SweepLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."),
+)
+
+
 def load_sweep(name_or_path: str) -> Sweep:
     """A shipped preset by name, or a sweep YAML file by path; raises :class:`UserError` on any
     mistake, naming the file and the key."""
@@ -130,7 +143,7 @@ def load_sweep(name_or_path: str) -> Sweep:
             known = ", ".join(sorted(presets))
             raise UserError(f"no preset or file '{name_or_path}'; presets: {known}")
     try:
-        document = yaml.safe_load(path.read_text())
+        document = yaml.load(path.read_text(), Loader=SweepLoader)  # noqa: S506 - a SafeLoader
     except yaml.YAMLError as exc:
         raise UserError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
     return parse_sweep(document, source=str(path), default_name=path.stem)
