@@ -4,6 +4,10 @@ process: checkpoints, TensorBoard after resume, locks, env workers, half-written
 from __future__ import annotations
 
 import json
+import resource
+import signal
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -179,3 +183,26 @@ def test_resume_says_that_episodes_start_afresh(tmp_path):
     (run.checkpoints / "update_000001.pt").replace(run.latest_checkpoint)
     with pytest.warns(UserWarning, match="resuming with fresh episodes"):
         Trainer(config, RunDirectory.open(run.path), resume=True).train()
+
+
+def test_a_full_disk_is_one_error_line_and_leaves_a_run_that_restarts(tmp_path):
+    # RLIMIT_FSIZE makes every write past the limit fail, as on a full disk (EFBIG for ENOSPC):
+    # the run's config and logs fit, its first checkpoint (~20 MB with Adam's state) does not.
+    limit = 8_000_000
+
+    def small_disk() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    run_dir = tmp_path / "run"
+    argv = [*SMALL, "--method", "ppo", "--steps", "128", "--torch-threads", "1"]
+    command = [sys.executable, "-m", "noisy_agents", "train", *argv, "--run-dir", str(run_dir)]
+    full = subprocess.run(command, preexec_fn=small_disk, capture_output=True, text=True)
+    assert full.returncode == 2, full.stderr
+    last = full.stderr.strip().splitlines()[-1]
+    assert last.startswith("error: cannot write a checkpoint") and "File too large" in last
+    assert "Traceback" not in full.stderr
+    assert not list((run_dir / "checkpoints").iterdir()), "no half-written checkpoint is left"
+    # The same command, with room on the disk, trains the run from its start.
+    assert subprocess.run(command, capture_output=True).returncode == 0
+    assert [int(r["update"]) for r in RunDirectory.open(run_dir).metrics_log().rows()] == [1, 2]

@@ -71,14 +71,22 @@ class CsvLog:
         return list(csv.DictReader(io.StringIO(text, newline="")))
 
     def append(self, row: dict[str, Any]) -> None:
-        new = [key for key in row if key not in self.columns]
-        if new or not self.path.exists():
-            self.columns += new
-            self._rewrite(self.rows())
-        with self.path.open("a", newline="") as handle:
-            csv.DictWriter(handle, self.columns, restval="").writerow(
-                {key: _format(value) for key, value in row.items()}
-            )
+        """Add one row (a new column rewrites the file with it). A failed write (full disk)
+        raises :class:`UserError`; a half-written row is skipped by readers."""
+        try:
+            new = [key for key in row if key not in self.columns]
+            if new or not self.path.exists():
+                self.columns += new
+                self._rewrite(self.rows())
+            with self.path.open("a", newline="") as handle:
+                csv.DictWriter(handle, self.columns, restval="").writerow(
+                    {key: _format(value) for key, value in row.items()}
+                )
+        except OSError as exc:
+            raise UserError(
+                f"cannot write {self.path} ({exc.strerror}); the checkpoints are intact: free "
+                "space, then 'noisy-agents resume'"
+            ) from None
 
     def create(self) -> None:
         """Write the header if the file does not exist yet, so readers find the columns."""
@@ -199,9 +207,9 @@ class RunDirectory:
             _atomic_torch_save(state, self.latest_checkpoint)
             if periodic:
                 _atomic_torch_save(state, self.checkpoints / f"update_{update:06d}.pt")
-        except OSError as exc:
+        except (OSError, RuntimeError) as exc:
             raise UserError(
-                f"cannot write a checkpoint in {self.checkpoints} ({exc.strerror}); the last "
+                f"cannot write a checkpoint in {self.checkpoints} ({_write_error(exc)}); the last "
                 "one written is intact: free space, then 'noisy-agents resume'"
             ) from None
         if keep:
@@ -269,6 +277,14 @@ def _load(path: Path) -> dict[str, Any]:
 def is_finished(run_dir: Path) -> bool:
     """Whether a sweep marked the run finished (its :data:`DONE_MARKER` file)."""
     return (run_dir / DONE_MARKER).is_file()
+
+
+def _write_error(exc: BaseException) -> str:
+    """The OS's reason for a failed write: torch.save reports a full disk as a RuntimeError
+    raised while it handles the OSError."""
+    while exc is not None and not isinstance(exc, OSError):
+        exc = exc.__context__
+    return exc.strerror if exc is not None and exc.strerror else "the write failed"
 
 
 def _atomic_torch_save(state: dict[str, Any], path: Path) -> None:
