@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 import pytest
 from ale_py.env import AtariEnv
+from gymnasium.vector import AutoresetMode
 
 from noisy_agents.envs import PAPER_GAMES, make, make_single_env, resolve_env_name
 from noisy_agents.envs.atari import ATARI_SAMPLE_RATE, SAMPLES_PER_FRAME
@@ -185,6 +186,25 @@ def test_sharded_vectorisation_matches_sync_through_episode_ends():
     sync.close()
     sharded.close()
     assert not any(process.is_alive() for process in sharded._processes)
+
+
+def test_shared_memory_gives_the_pickled_observations_and_owned_arrays():
+    factories = [lambda: make_single_env("Frostbite", max_episode_steps=15)] * 3
+    pickled, shared = (
+        ShardedVectorEnv(factories, 2, AutoresetMode.SAME_STEP, shared_memory=flag)
+        for flag in (False, True)
+    )
+    pickled.reset(seed=[1, 2, 3])
+    first, _ = shared.reset(seed=[1, 2, 3])
+    kept = first["image"].copy()
+    for actions in random_actions(18, 60, seed=2).reshape(20, 3):
+        expected, actual = pickled.step(actions), shared.step(actions)
+        for part in ("image", "sound"):
+            np.testing.assert_array_equal(expected[0][part], actual[0][part])
+        assert_same_infos(expected[4], actual[4])  # episodes end at step 15: final_obs too
+    np.testing.assert_array_equal(first["image"], kept)  # later steps did not overwrite it
+    pickled.close()
+    shared.close()
 
 
 def failing_env():

@@ -13,6 +13,10 @@ Measured on this 2-core machine, PPO rollouts (policy inference plus stepping, F
 Every shard is a ``SyncVectorEnv`` with the same autoreset mode, and env ``i`` gets the seed it
 would get in one ``SyncVectorEnv`` (``seed + i``, or the ``i``-th of a list): for the same
 actions, the same episodes.
+
+Observations travel through shared memory (``shared_memory=True``, the default, as gymnasium's
+``AsyncVectorEnv`` offers): each worker writes its shard's batch into its slice of one buffer, and
+only rewards, flags and infos are pickled (``benchmarks/bench_sharded.py`` measures both ways).
 """
 
 from __future__ import annotations
@@ -30,7 +34,12 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv
-from gymnasium.vector.utils import CloudpickleWrapper, batch_space
+from gymnasium.vector.utils import (
+    CloudpickleWrapper,
+    batch_space,
+    create_shared_memory,
+    read_from_shared_memory,
+)
 
 #: Seconds a worker may take to answer before the run stops with an error instead of hanging.
 WORKER_TIMEOUT = 300.0
@@ -50,8 +59,13 @@ def _step_shard(
     parent_end: Connection,
     env_fns: CloudpickleWrapper,
     autoreset_mode: AutoresetMode,
+    shared: tuple[Any, gym.Space, int, slice] | None,
 ) -> None:
-    """Worker loop: build the shard, then answer ``(command, argument)`` messages."""
+    """Worker loop: build the shard, then answer ``(command, argument)`` messages.
+
+    With ``shared`` (the buffer, the single observation space, the number of envs and this
+    shard's slice), observations are written there and sent as ``None``.
+    """
     _die_with_parent()
     # A forked worker inherits the main process's end of its pipe: closed here, the main
     # process's death reaches the worker as end-of-file.
@@ -59,13 +73,19 @@ def _step_shard(
     envs = None
     try:
         envs = SyncVectorEnv(env_fns.fn, autoreset_mode=autoreset_mode, copy=False)
+        views = None
+        if shared is not None:
+            buffer, space, num_envs, rows = shared
+            views = _rows(read_from_shared_memory(space, buffer, num_envs), rows)
         connection.send(("ok", None))
         while True:
             command, argument = connection.recv()
             if command == "step":
-                connection.send(("ok", envs.step(argument)))
+                observations, *rest = envs.step(argument)
+                connection.send(("ok", (_deliver(observations, views), *rest)))
             elif command == "reset":
-                connection.send(("ok", envs.reset(**argument)))
+                observations, info = envs.reset(**argument)
+                connection.send(("ok", (_deliver(observations, views), info)))
             elif command == "close":
                 break
     except (KeyboardInterrupt, EOFError):
@@ -89,6 +109,7 @@ class ShardedVectorEnv(VectorEnv):
         autoreset_mode: AutoresetMode = AutoresetMode.NEXT_STEP,
         context: str | None = None,
         timeout: float = WORKER_TIMEOUT,
+        shared_memory: bool = True,
     ) -> None:
         if not 1 <= num_shards <= len(env_fns):
             raise ValueError(f"num_shards must be in [1, {len(env_fns)}], got {num_shards}")
@@ -102,14 +123,21 @@ class ShardedVectorEnv(VectorEnv):
         )
         ctx = multiprocessing.get_context(context)
         self.timeout = timeout
+        space, num_envs = self.local.single_observation_space, len(env_fns)
+        buffer = create_shared_memory(space, num_envs, ctx) if shared_memory else None
+        #: The batch of observations every shard writes into (``None``: they are pickled).
+        self._shared = read_from_shared_memory(space, buffer, num_envs) if shared_memory else None
         self._connections: list[Connection] = []
         self._processes: list[multiprocessing.process.BaseProcess] = []
         try:
             for start, size in zip(self.shard_starts[1:], self.shard_sizes[1:], strict=True):
                 ours, theirs = ctx.Pipe()
                 fns = CloudpickleWrapper(list(env_fns[start : start + size]))
+                shared = (buffer, space, num_envs, slice(start, start + size))
                 process = ctx.Process(
-                    target=_step_shard, args=(theirs, ours, fns, autoreset_mode), daemon=True
+                    target=_step_shard,
+                    args=(theirs, ours, fns, autoreset_mode, shared if shared_memory else None),
+                    daemon=True,
                 )
                 process.start()
                 theirs.close()
@@ -139,7 +167,7 @@ class ShardedVectorEnv(VectorEnv):
         parts = [self.local.reset(seed=seeds[0], options=options)]
         parts += [self._receive(connection) for connection in self._connections]
         observations, infos = zip(*parts, strict=True)
-        return _concatenate(observations), _merge_vector_infos(infos, self.shard_sizes)
+        return self._batch(observations), _merge_vector_infos(infos, self.shard_sizes)
 
     def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict]:
         actions = np.asarray(actions)
@@ -151,7 +179,7 @@ class ShardedVectorEnv(VectorEnv):
         parts += [self._receive(connection) for connection in self._connections]
         observations, rewards, terminations, truncations, infos = zip(*parts, strict=True)
         return (
-            _concatenate(observations),
+            self._batch(observations),
             np.concatenate(rewards),
             np.concatenate(terminations),
             np.concatenate(truncations),
@@ -172,6 +200,14 @@ class ShardedVectorEnv(VectorEnv):
         self.local.close()
 
     # ----------------------------------------------------------------------------- helpers
+    def _batch(self, observations: Sequence[Any]) -> Any:
+        """One batch from the shards' parts: the shared buffer (the workers wrote theirs, the
+        local shard's is copied in) copied out, or the pickled parts concatenated."""
+        if self._shared is None:
+            return _concatenate(observations)
+        _deliver(observations[0], _rows(self._shared, slice(0, self.shard_sizes[0])))
+        return _copy(self._shared)
+
     def _shard_seeds(self, seed: int | Sequence[int] | None) -> list[Any]:
         if seed is None:
             return [None] * len(self.shard_sizes)
@@ -196,6 +232,38 @@ class ShardedVectorEnv(VectorEnv):
         if status == "error":
             raise RuntimeError(f"an env worker process failed: {payload}")
         return payload
+
+
+def _rows(batch: Any, rows: slice) -> Any:
+    """Views of ``rows`` of a batched observation (dicts and tuples of arrays, or an array)."""
+    if isinstance(batch, dict):
+        return {key: _rows(value, rows) for key, value in batch.items()}
+    if isinstance(batch, tuple):
+        return tuple(_rows(value, rows) for value in batch)
+    return batch[rows]
+
+
+def _deliver(observations: Any, views: Any) -> Any:
+    """Write ``observations`` into ``views`` and return ``None``; without views, return them."""
+    if views is None:
+        return observations
+    if isinstance(views, dict):
+        for key, view in views.items():
+            _deliver(observations[key], view)
+    elif isinstance(views, tuple):
+        for part, view in zip(observations, views, strict=True):
+            _deliver(part, view)
+    else:
+        np.copyto(views, observations)
+    return None
+
+
+def _copy(batch: Any) -> Any:
+    if isinstance(batch, dict):
+        return {key: _copy(value) for key, value in batch.items()}
+    if isinstance(batch, tuple):
+        return tuple(_copy(value) for value in batch)
+    return batch.copy()
 
 
 def _concatenate(parts: Sequence[Any]) -> Any:
