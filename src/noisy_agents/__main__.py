@@ -1,3 +1,5 @@
+"""``python -m noisy_agents``: the ``noisy-agents`` command."""
+
 from noisy_agents.cli import main
 
 if __name__ == "__main__":

@@ -65,6 +65,7 @@ def vector_env_steps_per_second(envs: VectorEnv, seconds: float) -> float:
 def env_steps_per_second(
     game: str, num_envs: int, seconds: float, vectorization: str = "sync"
 ) -> float:
+    """Agent steps/s of ``num_envs`` hearing envs of ``game`` under random actions."""
     return vector_env_steps_per_second(
         make(game, num_envs, 0, vectorization=vectorization), seconds
     )
@@ -83,6 +84,7 @@ def texture_clips_per_second(batch: int = 256, repeats: int = 5) -> float:
 
 @dataclass(frozen=True)
 class BilliardSpeed:
+    """Steps/s of one Billiard env, with the resets and collisions seen while measuring."""
     steps_per_second: float  #: wall clock
     cpu_steps_per_second: float  #: per second of this process's CPU time: steadier when shared
     resets: int
@@ -224,6 +226,7 @@ def sb3_ppo_speed(updates: int = 6, device: str = "cpu", torch_threads: int = 0)
 
 
 def sb3_available() -> bool:
+    """Whether Stable-Baselines3 is installed (the ``[bench]`` extra)."""
     try:
         version("stable-baselines3")
     except PackageNotFoundError:
@@ -232,6 +235,7 @@ def sb3_available() -> bool:
 
 
 def machine_description(device: str) -> str:
+    """One line naming the CPU (and GPU), the cores and the package versions, for the tables."""
     cpu = platform.processor() or platform.machine()
     try:
         with open("/proc/cpuinfo") as cpuinfo:

@@ -65,6 +65,7 @@ class ErrorLineParser(argparse.ArgumentParser):
     """argparse with our error format: one ``error:`` line on stderr, exit status 2."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
+        """Print ``message`` as one ``error:`` line and exit with status 2."""
         print(f"error: {message} (see '{self.prog} --help')", file=sys.stderr)
         raise SystemExit(2)
 

@@ -98,10 +98,12 @@ class TrainConfig:
 
     @property
     def batch_size(self) -> int:
+        """Agent steps per rollout: ``rollout_steps x num_envs``."""
         return self.rollout_steps * self.num_envs
 
     @property
     def num_updates(self) -> int:
+        """PPO updates the run trains: whole batches in ``steps``, at least one."""
         return max(1, self.steps // self.batch_size)
 
     def validate(self) -> None:
@@ -155,6 +157,7 @@ class TrainConfig:
         )
 
     def to_dict(self) -> dict[str, Any]:
+        """The fields as a JSON-ready dict."""
         return asdict(self)
 
     def resolved(self) -> TrainConfig:
@@ -197,6 +200,7 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> TrainConfig:
+        """A config from ``values``; unknown keys raise :class:`UserError`."""
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(values) - known)
         if unknown:
@@ -204,10 +208,12 @@ class TrainConfig:
         return cls(**values)
 
     def save(self, path: Path) -> None:
+        """Write the config as JSON (what ``load`` reads)."""
         path.write_text(json.dumps(self.to_dict(), indent=2, sort_keys=True) + "\n")
 
     @classmethod
     def load(cls, path: Path) -> TrainConfig:
+        """The config saved at ``path``; a missing or corrupt file raises :class:`UserError`."""
         try:
             values = json.loads(path.read_text())
         except FileNotFoundError:

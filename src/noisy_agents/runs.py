@@ -178,6 +178,7 @@ class RunDirectory:
 
     @classmethod
     def open(cls, path: str | Path) -> RunDirectory:
+        """An existing run directory; raises :class:`UserError` if ``path`` holds no run."""
         run = cls(path)
         if not run.path.is_dir():
             raise UserError(f"run directory {run.path} does not exist")
@@ -186,16 +187,20 @@ class RunDirectory:
         return run
 
     def config(self) -> TrainConfig:
+        """The run's config.json."""
         return TrainConfig.load(self.config_path)
 
     def metrics_log(self) -> CsvLog:
+        """The per-update log, ``metrics.csv``."""
         return CsvLog(self.path / "metrics.csv", METRICS_COLUMNS)
 
     def episodes_log(self, extra_columns: Iterable[str] = ()) -> CsvLog:
+        """The per-episode log, ``episodes.csv`` (``extra_columns``: env counters)."""
         return CsvLog(self.path / "episodes.csv", (*EPISODE_COLUMNS, *extra_columns))
 
     @property
     def latest_checkpoint(self) -> Path:
+        """``checkpoints/latest.pt``, written after every update."""
         return self.checkpoints / "latest.pt"
 
     def save_checkpoint(

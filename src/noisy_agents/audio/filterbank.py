@@ -41,6 +41,7 @@ class CochlearFilterbank:
 
     @property
     def n_channels(self) -> int:
+        """Number of filters (rows of ``responses``)."""
         return int(self.responses.shape[0])
 
 

@@ -81,6 +81,7 @@ class LogSpectrum:
         ]
 
     def __call__(self, clips: ArrayLike) -> np.ndarray:
+        """Log-spectrum features ``(batch, dim)`` of float clips ``(batch, n_samples)``."""
         batch = as_clip_batch(clips)
         window, pooling = _pooling(self.sample_rate, batch.shape[1], self.edges_hz)
         with torch.inference_mode():

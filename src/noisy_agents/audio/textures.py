@@ -279,6 +279,7 @@ class SoundTextures:
         )
 
     def __call__(self, clips: ArrayLike) -> np.ndarray:
+        """Texture statistics ``(batch, dim)`` of float clips ``(batch, n_samples)``."""
         batch = as_clip_batch(clips)
         with torch.inference_mode():
             return self._features(batch).numpy()

@@ -21,6 +21,7 @@ import gymnasium as gym
 import numpy as np
 from ale_py.env import AtariEnv
 from gymnasium import spaces
+from typing_extensions import override
 
 from noisy_agents.envs.hearing import audio_to_float, hearing
 from noisy_agents.errors import UserError
@@ -36,6 +37,7 @@ class NoopReset(gym.Wrapper):
         super().__init__(env)
         self.noop_max = noop_max
 
+    @override
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
         if self.noop_max == 0:
@@ -66,11 +68,13 @@ class AudioFrameSkip(gym.Wrapper):
         self._frames = np.zeros((2, *image_space.shape), dtype=np.uint8)
         self._audio = np.zeros((skip, SAMPLES_PER_FRAME), dtype=np.uint8)
 
+    @override
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
         silence = np.zeros(self.skip * SAMPLES_PER_FRAME, dtype=np.float32)
         return {"image": obs["image"], "sound": silence}, info
 
+    @override
     def step(self, action):
         # Drive ALE directly: AtariEnv.step would copy a screen and build an info dict on every
         # frame, and the frames in between need neither (measured in benchmarks/bench_envs.py).

@@ -24,6 +24,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from typing_extensions import override
 
 from noisy_agents.envs.hearing import hearing
 from noisy_agents.errors import UserError
@@ -62,11 +63,13 @@ class DoomEpisodeEnd(gym.Wrapper):
         self.image_key = image_key
         self._last_image: np.ndarray | None = None
 
+    @override
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
         self._last_image = obs[self.image_key]
         return obs, info
 
+    @override
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
         if terminated or truncated:

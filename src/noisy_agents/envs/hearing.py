@@ -23,6 +23,7 @@ import cv2
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from typing_extensions import override
 
 from noisy_agents.errors import UserError
 
@@ -69,6 +70,7 @@ class HearingObservation(gym.ObservationWrapper):
             sound=spaces.Box(-1.0, 1.0, shape=(n_samples,), dtype=np.float32),
         )
 
+    @override
     def observation(self, observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         return {
             "image": self._gray(np.asarray(observation[self.image_key])),
@@ -139,11 +141,13 @@ class ResizeAndStackImages(gym.ObservationWrapper):
             sound=env.observation_space["sound"],
         )
 
+    @override
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
         self._stack[:] = self._resize(obs["image"])
         return {"image": self._stack.copy(), "sound": obs["sound"]}, info
 
+    @override
     def observation(self, observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         self._stack[:-1] = self._stack[1:]
         self._stack[-1] = self._resize(observation["image"])

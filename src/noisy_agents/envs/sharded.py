@@ -40,6 +40,7 @@ from gymnasium.vector.utils import (
     create_shared_memory,
     read_from_shared_memory,
 )
+from typing_extensions import override
 
 #: Seconds a worker may take to answer before the run stops with an error instead of hanging.
 WORKER_TIMEOUT = 300.0
@@ -158,6 +159,7 @@ class ShardedVectorEnv(VectorEnv):
         self.render_mode = self.local.render_mode
         self.spec = self.local.spec
 
+    @override
     def reset(
         self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
@@ -169,6 +171,7 @@ class ShardedVectorEnv(VectorEnv):
         observations, infos = zip(*parts, strict=True)
         return self._batch(observations), _merge_vector_infos(infos, self.shard_sizes)
 
+    @override
     def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict]:
         actions = np.asarray(actions)
         for connection, start, size in zip(
@@ -186,6 +189,7 @@ class ShardedVectorEnv(VectorEnv):
             _merge_vector_infos(infos, self.shard_sizes),
         )
 
+    @override
     def close_extras(self, **kwargs: Any) -> None:
         for connection in self._connections:
             with contextlib.suppress(BrokenPipeError, OSError):  # that worker already exited

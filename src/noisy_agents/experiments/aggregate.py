@@ -38,14 +38,17 @@ class RunData:
 
     @property
     def key(self) -> tuple[str, str]:
+        """``(env, method)``: the group the run's seeds are aggregated in."""
         return (self.config.env, self.config.method)
 
     @property
     def has_collisions(self) -> bool:
+        """Whether its episodes count collisions (Billiard)."""
         return "collisions" in self.episodes
 
     @property
     def global_step(self) -> int:
+        """Agent steps the run has trained, by its last metrics row."""
         steps = self.metrics.get("global_step")
         return int(steps[-1]) if steps is not None and len(steps) else 0
 

@@ -82,6 +82,7 @@ class Sweep:
     source: str  #: the file it was read from
 
     def total_steps(self) -> int:
+        """Agent steps of all the sweep's runs together."""
         return sum(run.config.steps for run in self.runs)
 
     def save(self, out_dir: Path) -> None:

@@ -51,6 +51,7 @@ class SweepSummary:
 
     @property
     def failed(self) -> list[RunResult]:
+        """The runs that ended with an error."""
         return [result for result in self.results if result.status == "failed"]
 
     def table(self) -> str:

@@ -35,6 +35,7 @@ import numpy as np
 import torch
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
+from typing_extensions import override
 
 from noisy_agents.agent.normalization import IntrinsicRewardNormalizer
 from noisy_agents.envs import make
@@ -58,15 +59,18 @@ class HearingVecEnv(VecEnv):
         """What a reward module needs to know about these envs."""
         return EnvSpec.of(self.envs)
 
+    @override
     def reset(self) -> np.ndarray:
         seeds = [s for s in self._seeds if s is not None]
         obs, _ = self.envs.reset(seed=seeds or None)
         self._reset_seeds()
         return obs["image"]
 
+    @override
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = np.asarray(actions).reshape(self.num_envs)
 
+    @override
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
         obs, reward, terminated, truncated, info = self.envs.step(self._actions)
         ended = terminated | truncated
@@ -86,21 +90,27 @@ class HearingVecEnv(VecEnv):
             )
         return obs["image"], np.asarray(reward, dtype=np.float32), ended, infos
 
+    @override
     def close(self) -> None:
         self.envs.close()
 
+    @override
     def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
         return [getattr(self, attr_name, None) for _ in self._get_indices(indices)]
 
+    @override
     def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
         setattr(self, attr_name, value)
 
+    @override
     def env_method(self, method_name: str, *args: Any, indices: Any = None, **kwargs: Any):
         raise AttributeError(f"HearingVecEnv has no per-env method '{method_name}'")
 
+    @override
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: Any = None) -> list[bool]:
         return [False for _ in self._get_indices(indices)]
 
+    @override
     def get_images(self) -> list[np.ndarray | None]:
         return [None] * self.num_envs
 

@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 import torch
 from gymnasium.vector import VectorEnv, VectorWrapper
+from typing_extensions import override
 
 from noisy_agents.agent.normalization import IntrinsicRewardNormalizer
 from noisy_agents.rewards import EnvSpec, Transitions, make_reward
@@ -57,13 +58,16 @@ class IntrinsicRewardVectorWrapper(VectorWrapper):
 
     @property
     def random_actions(self) -> bool:
+        """Whether the reward module asks for random actions now (AEP's random collection)."""
         return self.module.random_actions
 
+    @override
     def reset(self, **kwargs: Any):
         obs, info = self.env.reset(**kwargs)
         self._last_obs = {"image": obs["image"], "sound": np.zeros_like(obs["sound"])}
         return obs, info
 
+    @override
     def step(self, actions):
         if self._last_obs is None:
             raise RuntimeError("call reset() before step()")

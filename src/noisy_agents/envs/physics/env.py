@@ -9,6 +9,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from typing_extensions import override
 
 from noisy_agents.envs.physics.impact_sound import ImpactSynth, pair_contact_time
 from noisy_agents.envs.physics.materials import OBJECT_MATERIALS
@@ -89,6 +90,7 @@ class BilliardEnv(gym.Env[dict[str, np.ndarray], int]):
         self._steps = 0
         self._episode_collisions = 0
 
+    @override
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
@@ -102,6 +104,7 @@ class BilliardEnv(gym.Env[dict[str, np.ndarray], int]):
         obs = {"image": self._gray_frame(), "sound": np.zeros(CLIP_SAMPLES, dtype=np.float32)}
         return obs, self._info([])
 
+    @override
     def step(self, action: int) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         target = ACTION_DIRECTIONS[int(action)] * self.agent_speed
         velocity = (float(target[0]), float(target[1]))
@@ -126,6 +129,7 @@ class BilliardEnv(gym.Env[dict[str, np.ndarray], int]):
             return None
         return self.world.render(*self.render_size)
 
+    @override
     def close(self) -> None:
         self.world.close()
 
