@@ -19,7 +19,7 @@ import torch
 
 from noisy_agents.agent.networks import ActorCritic
 from noisy_agents.agent.ppo import PPOSettings, ppo_update
-from noisy_agents.rewards.networks import FloatFrames, conv_input
+from noisy_agents.nn import FloatFrames, conv_input
 
 BATCH, MINIBATCH, ACTIONS = 1024, 256, 18
 

@@ -14,8 +14,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from noisy_agents.nn import ConvEncoder
 from noisy_agents.rewards import EnvSpec, IntrinsicReward, Transitions, register
-from noisy_agents.rewards.networks import ConvEncoder
 from noisy_agents.rewards.options import RewardOptions, option
 
 

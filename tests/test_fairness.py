@@ -18,7 +18,7 @@ from noisy_agents.config import TrainConfig
 from noisy_agents.envs import env_seeds
 from noisy_agents.rewards import Transitions, make_reward
 from noisy_agents.rewards.aep import PREDICT
-from noisy_agents.rewards.forward import WARMUP_STEPS
+from noisy_agents.rewards.prediction import WARMUP_STEPS
 from noisy_agents.rewards.registry import reward_options
 from noisy_agents.runs import RunDirectory
 

@@ -22,8 +22,8 @@ from noisy_agents.agent.trainer import Trainer
 from noisy_agents.cli import main
 from noisy_agents.config import TrainConfig
 from noisy_agents.envs import make
+from noisy_agents.nn import FloatFrames
 from noisy_agents.rewards import REWARDS, IntrinsicReward, register
-from noisy_agents.rewards.networks import FloatFrames
 from noisy_agents.runs import RunDirectory
 
 TINY = dict(

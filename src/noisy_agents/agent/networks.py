@@ -2,21 +2,11 @@
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 from torch import nn
 from torch.distributions import Categorical
 
-from noisy_agents.rewards.networks import conv_input
-
-
-def orthogonal_init(
-    layer: nn.Module, gain: float = float(np.sqrt(2)), bias: float = 0.0
-) -> nn.Module:
-    """CleanRL's initialisation: orthogonal weights with ``gain``, constant bias."""
-    nn.init.orthogonal_(layer.weight, gain)
-    nn.init.constant_(layer.bias, bias)
-    return layer
+from noisy_agents.nn import conv_input, orthogonal_init_
 
 
 class ActorCritic(nn.Module):
@@ -31,25 +21,27 @@ class ActorCritic(nn.Module):
     ) -> None:
         super().__init__()
         self.torso = nn.Sequential(
-            orthogonal_init(nn.Conv2d(in_channels, 32, 8, stride=4)),
+            orthogonal_init_(nn.Conv2d(in_channels, 32, 8, stride=4)),
             nn.ReLU(),
-            orthogonal_init(nn.Conv2d(32, 64, 4, stride=2)),
+            orthogonal_init_(nn.Conv2d(32, 64, 4, stride=2)),
             nn.ReLU(),
-            orthogonal_init(nn.Conv2d(64, 64, 3, stride=1)),
+            orthogonal_init_(nn.Conv2d(64, 64, 3, stride=1)),
             nn.ReLU(),
             nn.Flatten(),
-            orthogonal_init(nn.Linear(64 * 7 * 7, 512)),
+            orthogonal_init_(nn.Linear(64 * 7 * 7, 512)),
             nn.ReLU(),
         )
-        self.actor = orthogonal_init(nn.Linear(512, num_actions), gain=0.01)
+        self.actor = orthogonal_init_(nn.Linear(512, num_actions), gain=0.01)
         self.critics = nn.ModuleDict(
-            {head: orthogonal_init(nn.Linear(512, 1), gain=1.0) for head in value_heads}
+            {head: orthogonal_init_(nn.Linear(512, 1), gain=1.0) for head in value_heads}
         )
 
     def features(self, images: torch.Tensor) -> torch.Tensor:
+        """The torso's 512 features of images ``(N, C, 84, 84)``."""
         return self.torso(conv_input(images))
 
     def values(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Each value head's estimate, ``(N,)`` by head name."""
         hidden = self.features(images)
         return {head: critic(hidden).squeeze(-1) for head, critic in self.critics.items()}
 

@@ -6,7 +6,7 @@ from typing import Any
 
 import torch
 
-from noisy_agents.audio.standardize import RunningStandardizer
+from noisy_agents.nn import RunningStandardizer
 
 
 class IntrinsicRewardNormalizer:

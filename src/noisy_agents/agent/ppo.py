@@ -8,7 +8,7 @@ import torch
 from torch import nn
 
 from noisy_agents.agent.networks import ActorCritic
-from noisy_agents.rewards.networks import FloatFrames
+from noisy_agents.nn import FloatFrames
 
 
 @dataclass(frozen=True)

@@ -28,10 +28,10 @@ from sklearn.cluster import KMeans
 from sklearn.metrics import silhouette_score
 from torch import nn
 
-from noisy_agents.audio import SOUND_FEATURES, RunningStandardizer
+from noisy_agents.audio import SOUND_FEATURES
 from noisy_agents.errors import UserError
+from noisy_agents.nn import ConvEncoder, RunningStandardizer
 from noisy_agents.rewards.base import EnvSpec, IntrinsicReward, Transitions
-from noisy_agents.rewards.networks import ConvEncoder
 from noisy_agents.rewards.options import RewardOptions, option
 from noisy_agents.rewards.registry import register
 from noisy_agents.rewards.sound import BatchSoundFeatures

@@ -21,7 +21,7 @@ from typing import Any, ClassVar
 
 import torch
 
-from noisy_agents.rewards.networks import FloatFrames
+from noisy_agents.nn import FloatFrames
 from noisy_agents.rewards.options import RewardOptions
 
 

@@ -9,8 +9,9 @@ import torch
 
 from noisy_agents.errors import UserError
 from noisy_agents.rewards.base import Transitions
-from noisy_agents.rewards.forward import FeatureDynamicsReward, FeatureOptions, masked_mean
+from noisy_agents.rewards.feature_dynamics import FeatureDynamicsReward, FeatureOptions
 from noisy_agents.rewards.options import option
+from noisy_agents.rewards.prediction import masked_mean
 from noisy_agents.rewards.registry import register
 
 

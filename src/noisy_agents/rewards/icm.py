@@ -6,8 +6,9 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from noisy_agents.nn import glorot_init_
 from noisy_agents.rewards.base import Transitions
-from noisy_agents.rewards.forward import FeatureDynamicsReward, glorot_init_
+from noisy_agents.rewards.feature_dynamics import FeatureDynamicsReward
 from noisy_agents.rewards.registry import register
 
 
@@ -19,7 +20,8 @@ class ICM(FeatureDynamicsReward):
     actions``) trained with cross-entropy on ``a_t``; the forward model sees those features with
     their gradient stopped, so only the inverse loss shapes them (large-scale curiosity's
     ``feat_learning=idf``). Reward: squared forward error, mean over features. Options:
-    :class:`~noisy_agents.rewards.forward.FeatureOptions` (large-scale curiosity's defaults).
+    :class:`~noisy_agents.rewards.feature_dynamics.FeatureOptions` (large-scale curiosity's
+    defaults).
     """
 
     learns_features = True
@@ -34,6 +36,10 @@ class ICM(FeatureDynamicsReward):
             nn.Linear(hidden_dim, self.spec.num_actions),
         )
         return {"inverse": glorot_init_(inverse)}
+
+    def _rewards(self, batch: Transitions, rows: torch.Tensor) -> torch.Tensor:
+        # Curiosity is the forward model's surprise; the inverse model only shapes the features.
+        return self._forward_error(batch, rows)
 
     def _losses(self, batch: Transitions, rows: torch.Tensor) -> dict[str, torch.Tensor]:
         inputs, features, next_features = self._encode(batch, rows)

@@ -9,18 +9,16 @@ import torch
 from torch import nn
 
 from noisy_agents.errors import UserError
+from noisy_agents.nn import ConvEncoder, RunningMeanStd, TFLeakyReLU, orthogonal_init_
 from noisy_agents.rewards.base import EnvSpec, Transitions
-from noisy_agents.rewards.forward import (
+from noisy_agents.rewards.options import option
+from noisy_agents.rewards.prediction import (
+    CLIP,
     REWARD_CHUNK,
     PredictionOptions,
     PredictionReward,
-    RunningMeanStd,
-    TFLeakyReLU,
     masked_mean,
-    orthogonal_init_,
 )
-from noisy_agents.rewards.networks import ConvEncoder
-from noisy_agents.rewards.options import option
 from noisy_agents.rewards.registry import register
 
 
@@ -108,7 +106,7 @@ class RND(PredictionReward):
 
     def _inputs(self, batch: Transitions, rows: torch.Tensor) -> tuple[torch.Tensor, ...]:
         frames = self._to_device(batch.next_observations, rows)[:, -1:]
-        frames = self.statistics["frames"].standardise(frames)
+        frames = self.statistics["frames"].standardise(frames).clamp(-CLIP, CLIP)
         return frames, self._sound(batch, rows) if self.uses_sound else None
 
     def _rewards(self, batch: Transitions, rows: torch.Tensor) -> torch.Tensor:

@@ -1,9 +1,16 @@
-"""Networks shared by the reward modules."""
+"""Frames as convolution input, the conv encoder, and the reference codes' activation and
+initialisations."""
 
 from __future__ import annotations
 
+import math
+from collections.abc import Iterator
+from typing import TypeVar
+
 import torch
 from torch import nn
+
+ModuleT = TypeVar("ModuleT", bound=nn.Module)
 
 
 def conv_input(images: torch.Tensor) -> torch.Tensor:
@@ -38,9 +45,11 @@ class FloatFrames:
         return self._rows_last.shape[0]
 
     def all(self) -> torch.Tensor:
+        """Every frame, ``(N, C, H, W)`` in channels-last memory."""
         return self._rows_last.permute(0, 3, 1, 2)
 
     def rows(self, index: torch.Tensor) -> torch.Tensor:
+        """The frames at ``index``, ``(len(index), C, H, W)`` in channels-last memory."""
         # index_select, not [index]: many times faster for a batch of images.
         return self._rows_last.index_select(0, index.to(self.device)).permute(0, 3, 1, 2)
 
@@ -76,3 +85,36 @@ class ConvEncoder(nn.Module):
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         return self.net(conv_input(images))
+
+
+class TFLeakyReLU(nn.LeakyReLU):
+    """``tf.nn.leaky_relu``, the reference code's activation: slope 0.2, not PyTorch's 0.01."""
+
+    def __init__(self) -> None:
+        super().__init__(negative_slope=0.2)
+
+
+def _weighted_layers(module: nn.Module) -> Iterator[nn.Linear | nn.Conv2d]:
+    """The linear and conv layers of ``module``, ``module`` itself included, in creation order."""
+    for layer in module.modules():
+        if isinstance(layer, (nn.Linear, nn.Conv2d)):
+            yield layer
+
+
+def glorot_init_(module: ModuleT) -> ModuleT:
+    """TensorFlow's default initialisation (Glorot-uniform weights, zero biases), in place: the
+    large-scale-curiosity code's."""
+    for layer in _weighted_layers(module):
+        nn.init.xavier_uniform_(layer.weight)
+        nn.init.zeros_(layer.bias)
+    return module
+
+
+def orthogonal_init_(module: ModuleT, gain: float = math.sqrt(2)) -> ModuleT:
+    """Orthogonal weights with ``gain`` and zero biases, in place: the initialisation of
+    CleanRL's PPO (the policy) and of RND's code."""
+    for layer in _weighted_layers(module):
+        nn.init.orthogonal_(layer.weight, gain)
+        if layer.bias is not None:
+            nn.init.zeros_(layer.bias)
+    return module

@@ -1,4 +1,20 @@
-"""Running per-feature mean and standard deviation, merged batch by batch (Chan et al. 1979)."""
+"""Running per-element mean and variance, merged batch by batch (Chan et al. 1979).
+
+Two estimators, because their inputs differ and so do their numbers:
+
+- :class:`RunningMeanStd` normalises frames: rows of any shape (a ``(C, H, W)`` frame has one
+  statistic per pixel) on the models' device. Each chunk's moments are taken in float32 (frames
+  are big; a float64 copy of a rollout's would be four times a float32 one) and merged in
+  float64; it divides by ``sqrt(var + 1e-8)``, as RND's and large-scale curiosity's
+  ``RunningMeanStd`` do.
+- :class:`RunningStandardizer` standardises feature vectors: ``(batch, dim)`` rows, numpy or
+  torch, on the CPU in float64 throughout. It divides by ``max(std, min_std)`` and is the
+  identity before its first update, so a feature that never varied (a silent channel) stays
+  near zero. The sound features and the intrinsic return's scale use it.
+
+They also save different statistics (``var`` against ``m2``, ``dim`` and ``min_std``), which
+checkpoints hold: one class for both would change the numbers and the saved state of every run.
+"""
 
 from __future__ import annotations
 
@@ -8,6 +24,52 @@ import numpy as np
 import torch
 
 ArrayLike = np.ndarray | torch.Tensor
+
+#: Rows folded into a :class:`RunningMeanStd` at once: bounds the float32 copy's memory.
+_CHUNK_ROWS = 512
+
+
+class RunningMeanStd:
+    """Per-element mean and variance of the frames (or any rows) passed to :meth:`update`.
+
+    ``shape`` is one row's (a frame's); the statistics live on ``device`` in float64, starting
+    at mean 0 and variance 1. :attr:`mean` and :attr:`var` are public: large-scale curiosity
+    divides by one scalar std (the mean of the per-pixel ones) instead of :meth:`standardise`'s.
+    """
+
+    def __init__(self, shape: tuple[int, ...], device: torch.device) -> None:
+        self.mean = torch.zeros(shape, dtype=torch.float64, device=device)
+        self.var = torch.ones(shape, dtype=torch.float64, device=device)
+        self.count = 0
+
+    def update(self, x: torch.Tensor) -> None:
+        """Fold in the rows of ``x`` ``(n, *shape)``, chunk by chunk to bound memory."""
+        for part in x.split(_CHUNK_ROWS):
+            part = part.to(self.mean.device, torch.float32)
+            n = part.shape[0]
+            mean = part.mean(0).double()
+            var = part.var(0, unbiased=False).double()
+            total = self.count + n
+            delta = mean - self.mean
+            m2 = self.var * self.count + var * n + delta.square() * (self.count * n / total)
+            self.mean = self.mean + delta * (n / total)
+            self.var = m2 / total
+            self.count = total
+
+    def standardise(self, x: torch.Tensor) -> torch.Tensor:
+        """``(x - mean) / sqrt(var + 1e-8)``, float32 (unclipped: callers clip to their range)."""
+        std = (self.var + 1e-8).sqrt().float()
+        return (x.float() - self.mean.float()) / std
+
+    def state_dict(self) -> dict[str, Any]:
+        """``mean``, ``var`` (tensors) and ``count``."""
+        return {"mean": self.mean, "var": self.var, "count": self.count}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict`'s statistics onto this instance's device."""
+        self.mean = state["mean"].to(self.mean.device, torch.float64)
+        self.var = state["var"].to(self.var.device, torch.float64)
+        self.count = int(state["count"])
 
 
 class RunningStandardizer:
@@ -79,6 +141,7 @@ class RunningStandardizer:
     __call__ = transform
 
     def state_dict(self) -> dict[str, Any]:
+        """``dim``, ``min_std``, ``count``, ``mean`` and ``m2`` (the sum of squared deviations)."""
         return {
             "dim": self.dim,
             "min_std": self.min_std,
@@ -88,6 +151,7 @@ class RunningStandardizer:
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict`'s statistics; raises ``ValueError`` for another ``dim``."""
         if int(state["dim"]) != self.dim:
             raise ValueError(
                 f"state is for dim {state['dim']}, this standardizer has dim {self.dim}"

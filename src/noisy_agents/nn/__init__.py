@@ -1,0 +1,28 @@
+"""Layers and statistics shared by the policy (``agent/``) and the reward modules (``rewards/``).
+
+:mod:`~noisy_agents.nn.layers`: frames as convolution input, the conv encoder, the reference
+codes' activation and initialisations. :mod:`~noisy_agents.nn.statistics`: the two running
+mean/std estimators, one for frames on the device and one for feature vectors on the CPU (their
+docstrings say why there are two).
+"""
+
+from noisy_agents.nn.layers import (
+    ConvEncoder,
+    FloatFrames,
+    TFLeakyReLU,
+    conv_input,
+    glorot_init_,
+    orthogonal_init_,
+)
+from noisy_agents.nn.statistics import RunningMeanStd, RunningStandardizer
+
+__all__ = [
+    "ConvEncoder",
+    "FloatFrames",
+    "RunningMeanStd",
+    "RunningStandardizer",
+    "TFLeakyReLU",
+    "conv_input",
+    "glorot_init_",
+    "orthogonal_init_",
+]

@@ -1,0 +1,227 @@
+"""Forward models in a conv encoder's feature space (ICM, RF, Disagreement), as large-scale
+curiosity runs them.
+
+:class:`ResidualForwardModel` is the forward dynamics model of the large-scale-curiosity code;
+:class:`FeatureDynamicsReward` encodes frames, trains such models on them and gives each
+subclass their errors and predictions to make its reward of.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from noisy_agents.errors import UserError
+from noisy_agents.nn import ConvEncoder, RunningMeanStd, TFLeakyReLU, glorot_init_
+from noisy_agents.rewards.base import EnvSpec, Transitions
+from noisy_agents.rewards.options import option
+from noisy_agents.rewards.prediction import REWARD_CHUNK, PredictionOptions, PredictionReward
+
+#: Numbers the modules, to key their entries in ``Transitions.derived``.
+_instances = itertools.count()
+
+
+@dataclass(frozen=True)
+class FeatureOptions(PredictionOptions):
+    """ICM's, RF's and Disagreement's: large-scale curiosity's sizes."""
+
+    feature_dim: int = option(512, "encoder features")
+    hidden_dim: int = option(512, "forward (and inverse) models' width")
+
+    def check(self) -> None:
+        super().check()
+        if self.feature_dim < 1 or self.hidden_dim < 1:
+            raise UserError(
+                f"feature_dim and hidden_dim must be positive, got {self.feature_dim}, "
+                f"{self.hidden_dim}"
+            )
+
+
+class ResidualForwardModel(nn.Module):
+    """The forward model of large-scale curiosity (``dynamics.py``): predicts next features.
+
+    ``[x, a] -> 512``, four residual blocks ``h + W2[W1[h, a], a]``, then ``[h, a] -> out_dim``;
+    every layer sees the one-hot action again, so the action cannot be washed out.
+    """
+
+    def __init__(
+        self, in_dim: int, num_actions: int, out_dim: int, hidden_dim: int = 512, blocks: int = 4
+    ) -> None:
+        super().__init__()
+        self.num_actions = num_actions
+        width = hidden_dim + num_actions
+        self.inp = nn.Linear(in_dim + num_actions, hidden_dim)
+        self.blocks = nn.ModuleList(
+            nn.ModuleList([nn.Linear(width, hidden_dim), nn.Linear(width, hidden_dim)])
+            for _ in range(blocks)
+        )
+        self.out = nn.Linear(width, out_dim)
+        self.activation = TFLeakyReLU()
+
+    def forward(self, x: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """``x`` float ``(N, in_dim)``, ``actions`` int64 ``(N,)`` -> ``(N, out_dim)``."""
+        a = F.one_hot(actions, self.num_actions).to(x.dtype)
+        h = self.activation(self.inp(torch.cat([x, a], 1)))
+        for first, second in self.blocks:
+            residual = self.activation(first(torch.cat([h, a], 1)))
+            h = h + second(torch.cat([residual, a], 1))
+        return self.out(torch.cat([h, a], 1))
+
+
+class FeatureDynamicsReward(PredictionReward):
+    """Forward models in the feature space of a ConvEncoder, as in large-scale curiosity.
+
+    Frames are normalised the reference's way: minus a per-pixel mean, divided by one scalar
+    std (the mean of per-pixel stds), both fitted on the warm-up rollouts and then frozen. The
+    encoder (leaky-ReLU convs, linear last layer, no batch- or layer-norm) stays random unless
+    the class sets ``learns_features`` and adds networks that train it
+    (:meth:`_feature_learners`). ``ensemble_size`` forward models predict the next features from
+    ``[features, sound features if uses_sound, one-hot action]``; features enter them with their
+    gradient stopped, and the targets too. Their loss: squared error, mean over features; each
+    subclass says in :meth:`_rewards` what its reward makes of their predictions.
+
+    The sound they hear is the clip that arrived with ``s_t`` (the paper's supplement: the
+    current state's visual and sound features predict the next embedding). The clip the action
+    produced arrives with ``s_{t+1}``: fed as input it would leak the outcome, and lower the
+    error exactly on sound events.
+    """
+
+    sound_clips: ClassVar[str] = "observation_sounds"
+
+    #: Whether the encoder is trained (by the networks of :meth:`_feature_learners`).
+    learns_features: ClassVar[bool] = False
+
+    @property
+    def ensemble_size(self) -> int:
+        """Forward models (one; Disagreement's option sets more)."""
+        return 1
+
+    Options: ClassVar[type[FeatureOptions]] = FeatureOptions
+
+    def __init__(self, spec: EnvSpec, device: torch.device, seed: int = 0, **options: Any) -> None:
+        super().__init__(spec, device, seed, **options)
+        feature_dim, hidden_dim = self.options.feature_dim, self.options.hidden_dim
+        self.statistics["observations"] = RunningMeanStd(spec.observation_shape, device)
+        with self.seeded():
+            encoder = ConvEncoder(spec.observation_shape[0], feature_dim, activation=TFLeakyReLU)
+            dynamics = nn.ModuleList(
+                ResidualForwardModel(
+                    feature_dim + self.sound_dim, spec.num_actions, feature_dim, hidden_dim
+                )
+                for _ in range(self.ensemble_size)
+            )
+            networks = {"encoder": glorot_init_(encoder), "dynamics": glorot_init_(dynamics)}
+            networks.update(self._feature_learners(feature_dim, hidden_dim))
+        self._setup(networks, fixed=() if self.learns_features else ("encoder",))
+        # Unique per module: two modules (say, two seeds) may score the same batch.
+        self._cache_key = f"{type(self).__name__}/features/{next(_instances)}"
+
+    def _feature_learners(self, feature_dim: int, hidden_dim: int) -> dict[str, nn.Module]:
+        """Networks whose losses train the encoder; none, so the features stay random."""
+        return {}
+
+    def _fit_statistics(self, batch: Transitions, warmup: bool) -> None:
+        super()._fit_statistics(batch, warmup)
+        if warmup:
+            self.statistics["observations"].update(batch.observations)
+
+    def _features(self, observations: torch.Tensor) -> torch.Tensor:
+        stats = self.statistics["observations"]
+        std = stats.var.sqrt().mean().float()
+        return self.networks["encoder"]((observations.float() - stats.mean.float()) / std)
+
+    def _encode(
+        self, batch: Transitions, rows: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Features of ``s_t`` and ``s_{t+1}`` (with gradients) and the forward models' input."""
+        if self.learns_features:
+            features, next_features = self._trained_features(batch, rows)
+        else:
+            features, next_features = (f[rows] for f in self._fixed_features(batch))
+        inputs = features.detach()
+        if self.uses_sound:
+            inputs = torch.cat([inputs, self._sound(batch, rows)], 1)
+        return inputs, features, next_features
+
+    def _trained_features(
+        self, batch: Transitions, rows: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Features of ``rows``' ``s_t`` and ``s_{t+1}`` in one encoder pass, with gradients.
+
+        Where ``s_{t+1}`` is the ``s_t`` of another row of the minibatch (the same env's next
+        step: with :meth:`Transitions.env_minibatches`, all but an env's last step and episode
+        ends), its features are that row's: about one frame encoded per row instead of two.
+        """
+        n, shift = len(rows), batch.num_envs
+        position = torch.full((len(batch),), -1, dtype=torch.long)
+        position[rows] = torch.arange(n)
+        following = rows + shift
+        partner = torch.full((n,), -1, dtype=torch.long)
+        inside = following < len(batch)
+        partner[inside] = position[following[inside]]
+        reuse = (partner >= 0) & batch.next_is_following()[rows]
+        extra = rows[~reuse]
+        frames = torch.cat(
+            [
+                self._to_device(batch.observations, rows),
+                self._to_device(batch.next_observations, extra),
+            ]
+        )
+        encoded = self._features(frames)
+        features = encoded[:n]
+        order = torch.empty(n, dtype=torch.long)
+        order[reuse] = partner[reuse]
+        order[~reuse] = n + torch.arange(len(extra))
+        return features, encoded.index_select(0, order.to(encoded.device))
+
+    def _fixed_features(self, batch: Transitions) -> tuple[torch.Tensor, torch.Tensor]:
+        """Random features of the whole batch, computed once: ``compute`` and every epoch of
+        ``update`` see the same frozen encoder and statistics, and encoding dominates the cost.
+
+        ``next_observations[i]`` is ``observations[i + num_envs]`` (the same env's next row)
+        except at a rollout's last step and where an episode ended: only those are encoded
+        again, about one frame in 128 instead of every one.
+        """
+        if self._cache_key not in batch.derived:
+            with torch.no_grad():
+                features = self._encode_frames(batch.observations)
+                shift = batch.num_envs
+                reused = batch.next_is_following()
+                next_features = torch.empty_like(features)
+                on_device = reused.to(features.device)
+                next_features[on_device] = features[shift:][on_device[:-shift]]
+                if not reused.all():
+                    next_features[~on_device] = self._encode_frames(
+                        batch.next_observations[~reused]
+                    )
+                batch.derived[self._cache_key] = (features, next_features)
+        return batch.derived[self._cache_key]
+
+    def _encode_frames(self, frames: torch.Tensor) -> torch.Tensor:
+        return torch.cat(
+            [self._features(part.to(self.device)) for part in frames.split(REWARD_CHUNK)]
+        )
+
+    def _predictions(self, inputs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """Every forward model's prediction of the next features, ``(ensemble, n, feature_dim)``."""
+        return torch.stack([model(inputs, actions) for model in self.networks["dynamics"]])
+
+    @staticmethod
+    def _errors(predictions: torch.Tensor, next_features: torch.Tensor) -> torch.Tensor:
+        """Squared errors, mean over features, ``(ensemble, n)``; the targets get no gradient."""
+        return (predictions - next_features.detach()).square().mean(-1)
+
+    def _forward_error(self, batch: Transitions, rows: torch.Tensor) -> torch.Tensor:
+        """The forward model's squared error predicting the features of ``rows``' ``s_{t+1}``,
+        mean over features, ``(n,)``: the reward of ICM and RF."""
+        inputs, _, next_features = self._encode(batch, rows)
+        predictions = self._predictions(inputs, self._to_device(batch.actions, rows))
+        return self._errors(predictions, next_features)[0]
+
+    def _losses(self, batch: Transitions, rows: torch.Tensor) -> dict[str, torch.Tensor]:
+        return {"forward_loss": self._forward_error(batch, rows).mean()}
