@@ -120,11 +120,10 @@ def test_checkpoint_holds_the_cuda_rng_and_resumes_on_another_device(tmp_path):
 
 # ------------------------------------------------------------------------ discounts
 def test_plain_ppo_and_an_extrinsic_arm_share_the_extrinsic_stream():
-    config = TrainConfig(extrinsic=True)
-    plain = value_streams(config, make_reward("ppo", SPEC, CPU))
-    combined = value_streams(config, make_reward("aep", SPEC, CPU))
+    plain = value_streams(TrainConfig(method="ppo", extrinsic=True))
+    combined = value_streams(TrainConfig(method="aep", extrinsic=True))
     assert plain == tuple(s for s in combined if s.head == "ext")
-    assert plain[0].gamma == config.gamma_ext
+    assert plain[0].gamma == TrainConfig().gamma_ext
 
 
 # ---------------------------------------------------------------------------- warm-up

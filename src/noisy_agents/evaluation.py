@@ -9,41 +9,43 @@ import numpy as np
 import torch
 
 from noisy_agents.agent.networks import ActorCritic
-from noisy_agents.config import TrainConfig
+from noisy_agents.agent.trainer import make_policy
 from noisy_agents.envs import make_single_env
 from noisy_agents.errors import UserError
 from noisy_agents.runs import RunDirectory
 
 
-def load_policy(run: RunDirectory) -> tuple[TrainConfig, ActorCritic]:
-    """The run's config and its latest policy, on the CPU, in eval mode."""
-    config = run.config()
-    state = run.load_checkpoint()
-    heads = tuple(
-        key.split(".")[1]
-        for key in state["policy"]
-        if key.startswith("critics.") and key.endswith(".weight")
-    )
-    num_actions = state["policy"]["actor.weight"].shape[0]
-    policy = ActorCritic(num_actions, heads)
+def load_policy(run: RunDirectory, env_name: str, num_actions: int) -> ActorCritic:
+    """The run's latest policy, built as the trainer builds it, to play ``env_name`` (an env of
+    ``num_actions`` actions); on the CPU, in eval mode."""
+    state = run.load_checkpoint()["policy"]
+    trained_actions = len(state["actor.bias"])
+    if trained_actions != num_actions:
+        raise UserError(
+            f"the run in {run.path} acts in {trained_actions} actions, {env_name} has "
+            f"{num_actions}: give the run's own env"
+        )
+    policy = make_policy(run.config(), num_actions)
     try:
-        policy.load_state_dict(state["policy"])
+        policy.load_state_dict(state)
     except RuntimeError as exc:
         raise UserError(f"the checkpoint's policy does not fit ({exc})") from None
-    return config, policy.eval()
+    return policy.eval()
 
 
 def _act(policy: ActorCritic, image: np.ndarray, generator: torch.Generator) -> int:
+    """The policy's action for one observation, drawn as in training."""
     with torch.no_grad():
-        logits = policy.actor(policy.features(torch.from_numpy(image)[None]))
-        return int(torch.multinomial(logits.softmax(-1), 1, generator=generator).item())
+        action, _, _, _ = policy.act(torch.from_numpy(image)[None], generator=generator)
+    return int(action.item())
 
 
 def evaluate_run(run_dir: str | Path, episodes: int, seed: int, max_steps: int) -> dict[str, Any]:
     """Play ``episodes`` episodes with the saved (stochastic) policy; extrinsic return summary."""
     run = RunDirectory.open(run_dir)
-    config, policy = load_policy(run)
+    config = run.config()
     env = make_single_env(config.env, **{**config.env_options, "max_episode_steps": max_steps})
+    policy = load_policy(run, config.env, int(env.action_space.n))
     generator = torch.Generator().manual_seed(seed)
     returns, lengths = [], []
     obs, _ = env.reset(seed=seed)
@@ -72,8 +74,9 @@ def record_run(run_dir: str | Path, out: str | Path, steps: int, seed: int) -> P
     from noisy_agents.recording import write_video
 
     run = RunDirectory.open(run_dir)
-    config, policy = load_policy(run)
+    config = run.config()
     env = make_single_env(config.env, render_mode="rgb_array", **config.env_options)
+    policy = load_policy(run, config.env, int(env.action_space.n))
     generator = torch.Generator().manual_seed(seed)
     obs, _ = env.reset(seed=seed)
     frames, audio = [], []

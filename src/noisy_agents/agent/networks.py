@@ -46,12 +46,20 @@ class ActorCritic(nn.Module):
         return {head: critic(hidden).squeeze(-1) for head, critic in self.critics.items()}
 
     def act(
-        self, images: torch.Tensor, actions: torch.Tensor | None = None
+        self,
+        images: torch.Tensor,
+        actions: torch.Tensor | None = None,
+        generator: torch.Generator | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
-        """Sample (or score the given) actions: ``actions, log_probs, entropy, values``."""
+        """Sample (or score the given) actions: ``actions, log_probs, entropy, values``.
+
+        Samples are drawn from ``generator`` (torch's default one when None), so that training
+        and playing a saved policy draw actions the same way.
+        """
         hidden = self.features(images)
         distribution = Categorical(logits=self.actor(hidden))
         if actions is None:
-            actions = distribution.sample()
+            # What distribution.sample() draws, but it takes no generator.
+            actions = torch.multinomial(distribution.probs, 1, True, generator=generator)[:, 0]
         values = {head: critic(hidden).squeeze(-1) for head, critic in self.critics.items()}
         return actions, distribution.log_prob(actions), distribution.entropy(), values

@@ -33,7 +33,7 @@ from noisy_agents.envs import (
     resolve_env_name,
 )
 from noisy_agents.errors import UserError
-from noisy_agents.rewards import EnvSpec, IntrinsicReward, Transitions, make_reward
+from noisy_agents.rewards import EnvSpec, Transitions, make_reward, reward_class
 from noisy_agents.runs import RunDirectory
 
 #: Why a resumed run plays fresh episodes rather than the ones it was in: with ale-py 0.12.1,
@@ -76,19 +76,24 @@ def preflight(config: TrainConfig) -> None:
     make_reward(config.method, spec, torch.device("cpu"), config.seed, **config.reward_options)
 
 
-def value_streams(config: TrainConfig, reward: IntrinsicReward) -> tuple[ValueStream, ...]:
+def value_streams(config: TrainConfig) -> tuple[ValueStream, ...]:
     """Plain PPO: extrinsic only. Otherwise intrinsic, plus extrinsic with ``--extrinsic``.
 
     The extrinsic stream is the same in both (``gamma_ext``, ``ext_coef``), so plain PPO and an
     intrinsic method with ``--extrinsic`` differ only in the intrinsic stream.
     """
     extrinsic = ValueStream("ext", config.gamma_ext, episodic=True, advantage_coef=config.ext_coef)
-    if reward.extrinsic_only:
+    if reward_class(config.method).extrinsic_only:
         return (extrinsic,)
     intrinsic = ValueStream("int", config.gamma, episodic=False, advantage_coef=config.int_coef)
     if not config.extrinsic:
         return (intrinsic,)
     return (extrinsic, intrinsic)
+
+
+def make_policy(config: TrainConfig, num_actions: int) -> ActorCritic:
+    """The policy a run of ``config`` trains (and plays): one value head per value stream."""
+    return ActorCritic(num_actions, tuple(s.head for s in value_streams(config)))
 
 
 class Trainer:
@@ -105,7 +110,7 @@ class Trainer:
         :func:`noisy_agents.envs.make`'s do, autoreset SAME_STEP) instead of one made from
         ``config.env``."""
         config.validate()
-        self.config = config
+        self.config = config.resolved()
         self.run = run
         self._lock = run.lock()
         self.device = select_device(config.device)
@@ -137,10 +142,8 @@ class Trainer:
         self.reward = make_reward(
             config.method, spec, self.device, config.seed, **config.reward_options
         )
-        self.streams = value_streams(config, self.reward)
-        self.policy = ActorCritic(spec.num_actions, tuple(s.head for s in self.streams)).to(
-            self.device
-        )
+        self.streams = value_streams(config)
+        self.policy = make_policy(config, spec.num_actions).to(self.device)
         # fused: one kernel per tensor instead of several; the same update rule.
         self.optimizer = torch.optim.Adam(
             self.policy.parameters(), lr=config.learning_rate, eps=1e-5, fused=True

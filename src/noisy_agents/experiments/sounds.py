@@ -168,12 +168,7 @@ def record_vector_env(
         from noisy_agents.evaluation import load_policy
         from noisy_agents.runs import RunDirectory
 
-        _, policy = load_policy(RunDirectory.open(policy_dir))
-        if policy.actor.out_features != num_actions:
-            raise UserError(
-                f"the run in {policy_dir} acts in {policy.actor.out_features} actions, "
-                f"{env} has {num_actions}: give the run's own env"
-            )
+        policy = load_policy(RunDirectory.open(policy_dir), env, num_actions)
     rng = np.random.default_rng(seed)
     generator = torch.Generator().manual_seed(seed)
     length = steps // num_envs
@@ -192,8 +187,7 @@ def record_vector_env(
             action = rng.integers(0, num_actions, num_envs)
         else:
             with torch.no_grad():
-                logits = policy.actor(policy.features(torch.from_numpy(obs["image"])))
-                action = torch.multinomial(logits.softmax(-1), 1, generator=generator)[:, 0]
+                action, _, _, _ = policy.act(torch.from_numpy(obs["image"]), generator=generator)
             action = action.numpy()
         obs, reward, terminated, truncated, info = envs.step(action)
         ended = terminated | truncated
