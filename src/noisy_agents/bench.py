@@ -85,6 +85,7 @@ def texture_clips_per_second(batch: int = 256, repeats: int = 5) -> float:
 @dataclass(frozen=True)
 class BilliardSpeed:
     """Steps/s of one Billiard env, with the resets and collisions seen while measuring."""
+
     steps_per_second: float  #: wall clock
     cpu_steps_per_second: float  #: per second of this process's CPU time: steadier when shared
     resets: int

@@ -32,11 +32,13 @@ class IntrinsicRewardNormalizer:
         return (rewards / self.return_stats.std.float()).float()
 
     def state_dict(self) -> dict[str, Any]:
+        """The running statistics, for a checkpoint."""
         return {
             "discounted_return": self.discounted_return,
             "stats": self.return_stats.state_dict(),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`state_dict` saved."""
         self.discounted_return = state["discounted_return"]
         self.return_stats.load_state_dict(state["stats"])

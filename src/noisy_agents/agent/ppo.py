@@ -49,6 +49,8 @@ def gae(
 
 @dataclass(frozen=True)
 class PPOSettings:
+    """PPO's update settings (CleanRL's names), passed as one value to :func:`ppo_update`."""
+
     clip_coef: float
     ent_coef: float
     vf_coef: float

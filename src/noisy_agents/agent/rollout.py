@@ -40,6 +40,7 @@ class Rollout:
         sound_samples: int,
         value_heads: tuple[str, ...],
     ) -> Rollout:
+        """Zeroed tensors for ``steps`` x ``num_envs`` transitions of this observation shape."""
         shape = (steps, num_envs)
         return cls(
             observations=torch.zeros((*shape, *observation_shape), dtype=torch.uint8),

@@ -53,6 +53,8 @@ class NonFiniteError(UserError):
 
 
 def select_device(name: str) -> torch.device:
+    """The device for ``auto`` (CUDA when available), ``cpu`` or ``cuda``; ``cuda`` without a
+    GPU raises :class:`UserError`."""
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if name == "cuda" and not torch.cuda.is_available():
@@ -502,6 +504,7 @@ def numpy_global_state() -> list[Any]:
 
 
 def seed_everything(seed: int) -> None:
+    """Seed Python's, numpy's and torch's global generators (all devices)."""
     random.seed(seed)
     np.random.seed(seed)
     torch.manual_seed(seed)

@@ -9,6 +9,7 @@ from typing import TypeVar
 
 import torch
 from torch import nn
+from typing_extensions import override
 
 ModuleT = TypeVar("ModuleT", bound=nn.Module)
 
@@ -83,6 +84,7 @@ class ConvEncoder(nn.Module):
             nn.Linear(third * 7 * 7, feature_dim),
         )
 
+    @override
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         return self.net(conv_input(images))
 

@@ -27,6 +27,7 @@ import torch.nn.functional as F
 from sklearn.cluster import KMeans
 from sklearn.metrics import silhouette_score
 from torch import nn
+from typing_extensions import override
 
 from noisy_agents.audio import SOUND_FEATURES
 from noisy_agents.errors import UserError
@@ -64,6 +65,7 @@ class EventClassifier(nn.Module):
             nn.Linear(hidden_dim, num_events),
         )
 
+    @override
     def forward(self, images: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         encoding = F.relu(self.encoder(images))
         return self.head(torch.cat([encoding, F.one_hot(actions, self.num_actions).float()], dim=1))
@@ -86,6 +88,7 @@ class SoundFeatureSpace:
         self.standardizer = RunningStandardizer(len(feature_names))
 
     def update(self, features: np.ndarray) -> None:
+        """Add a batch of sound features to the running statistics."""
         self.standardizer.update(features)
 
     def scale(self) -> torch.Tensor:
@@ -102,6 +105,7 @@ class SoundFeatureSpace:
         return 1.0 / (pooled_std * (sizes * n_families).sqrt())[self.family]
 
     def mean(self) -> torch.Tensor:
+        """The features' running mean, as a tensor."""
         return self.standardizer.mean
 
 
@@ -213,6 +217,7 @@ class OnlineSoundClusters:
                 self.collected[slot] = feature
 
     def state_dict(self) -> dict[str, Any]:
+        """Centres, counts and the collected reservoir, for a checkpoint."""
         return {
             "standardizer": self.space.standardizer.state_dict(),
             "centres": torch.from_numpy(self.centres.copy()),
@@ -224,6 +229,7 @@ class OnlineSoundClusters:
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`state_dict` saved."""
         self.space.standardizer.load_state_dict(state["standardizer"])
         self.centres = state["centres"].numpy().copy()
         self.counts = state["counts"].numpy().copy()
@@ -251,6 +257,7 @@ class AEPOptions(RewardOptions):
     epochs: int = option(1, "classifier passes over each rollout")
     minibatches: int = option(4, "classifier minibatches per pass")
 
+    @override
     def check(self) -> None:
         counts = (
             "collect_steps",
@@ -313,9 +320,11 @@ class AuditoryEventPrediction(IntrinsicReward):
 
     # ------------------------------------------------------------------ the protocol
     @property
+    @override
     def random_actions(self) -> bool:
         return self.collect_randomly and self.phase == COLLECT
 
+    @override
     def compute(self, batch: Transitions) -> torch.Tensor:
         features = self.sound_features(batch)
         if self.phase == COLLECT:
@@ -332,6 +341,7 @@ class AuditoryEventPrediction(IntrinsicReward):
         self._last = self._rollout_metrics(batch, outputs.cpu(), targets)
         return errors
 
+    @override
     def update(self, batch: Transitions) -> dict[str, float]:
         if self.phase == COLLECT:
             if self.predicts_events and self._saturated():
@@ -353,6 +363,7 @@ class AuditoryEventPrediction(IntrinsicReward):
                 losses.append(loss.item())
         return {self.loss_name: float(np.mean(losses)), **self._last}
 
+    @override
     def metrics(self) -> dict[str, float]:
         n_events = len(self.clusters.centres) if self.phase == COLLECT else len(self.event_centres)
         return {"phase": float(self.phase), "n_events": float(n_events)}
@@ -471,6 +482,7 @@ class AuditoryEventPrediction(IntrinsicReward):
             )
 
     # ---------------------------------------------------------------- checkpoints
+    @override
     def state_dict(self) -> dict[str, Any]:
         state: dict[str, Any] = {
             "phase": self.phase,
@@ -488,6 +500,7 @@ class AuditoryEventPrediction(IntrinsicReward):
             )
         return state
 
+    @override
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.phase = int(state["phase"])
         self.collected_steps = int(state["collected_steps"])

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import torch
+from typing_extensions import override
 
 from noisy_agents.nn import FloatFrames
 from noisy_agents.rewards.options import RewardOptions
@@ -169,14 +170,18 @@ class NoIntrinsicReward(IntrinsicReward):
     name = "ppo"
     extrinsic_only = True
 
+    @override
     def compute(self, batch: Transitions) -> torch.Tensor:
         return torch.zeros(len(batch))
 
+    @override
     def update(self, batch: Transitions) -> dict[str, float]:
         return {}
 
+    @override
     def state_dict(self) -> dict[str, Any]:
         return {}
 
+    @override
     def load_state_dict(self, state: dict[str, Any]) -> None:
         pass

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import torch
+from typing_extensions import override
 
 from noisy_agents.errors import UserError
 from noisy_agents.rewards.base import Transitions
@@ -22,6 +23,7 @@ class DisagreementOptions(FeatureOptions):
     ensemble_size: int = option(5, "forward models")
     bootstrap_keep: float = option(0.8, "probability that a model trains on a row")
 
+    @override
     def check(self) -> None:
         super().check()
         if self.ensemble_size < 2:
@@ -46,6 +48,7 @@ class Disagreement(FeatureDynamicsReward):
 
     @property
     def ensemble_size(self) -> int:
+        """Number of forward models in the ensemble."""
         return self.options.ensemble_size
 
     def _rewards(self, batch: Transitions, rows: torch.Tensor) -> torch.Tensor:

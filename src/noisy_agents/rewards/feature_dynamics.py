@@ -15,6 +15,7 @@ from typing import Any, ClassVar
 import torch
 from torch import nn
 from torch.nn import functional as F
+from typing_extensions import override
 
 from noisy_agents.errors import UserError
 from noisy_agents.nn import ConvEncoder, RunningMeanStd, TFLeakyReLU, glorot_init_
@@ -33,6 +34,7 @@ class FeatureOptions(PredictionOptions):
     feature_dim: int = option(512, "encoder features")
     hidden_dim: int = option(512, "forward (and inverse) models' width")
 
+    @override
     def check(self) -> None:
         super().check()
         if self.feature_dim < 1 or self.hidden_dim < 1:

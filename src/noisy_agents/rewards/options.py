@@ -30,6 +30,7 @@ class RewardOptions:
         """Raise :class:`UserError` for values the method cannot use."""
 
     def positive(self, *names: str) -> None:
+        """Raise :class:`UserError` unless each named option is > 0."""
         for name in names:
             value = getattr(self, name)
             if not value > 0:
@@ -43,10 +44,12 @@ class RewardOptions:
 
     @classmethod
     def defaults(cls) -> dict[str, Any]:
+        """Every option's default, by name."""
         return {f.name: f.default for f in dataclasses.fields(cls)}
 
     @classmethod
     def docs(cls) -> dict[str, str]:
+        """Every option's one-line doc, by name."""
         return {f.name: f.metadata.get("help", "") for f in dataclasses.fields(cls)}
 
     @classmethod

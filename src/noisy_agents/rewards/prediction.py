@@ -16,6 +16,7 @@ from typing import Any, ClassVar
 
 import torch
 from torch import nn
+from typing_extensions import override
 
 from noisy_agents.errors import UserError
 from noisy_agents.nn import RunningMeanStd, RunningStandardizer
@@ -51,6 +52,7 @@ class PredictionOptions(RewardOptions):
     minibatches: int = option(4, "minibatches per pass (4 of a 1,024-step rollout: PPO's 256)")
     init_steps: int = option(WARMUP_STEPS, "random-action steps that fit the statistics first")
 
+    @override
     def check(self) -> None:
         for name in ("epochs", "minibatches", "init_steps"):
             value = getattr(self, name)
@@ -117,6 +119,7 @@ class PredictionReward(IntrinsicReward):
         return self.warmup_steps < self.options.init_steps
 
     @property
+    @override
     def random_actions(self) -> bool:
         return self.warming_up
 
@@ -145,6 +148,7 @@ class PredictionReward(IntrinsicReward):
     def _losses(self, batch: Transitions, rows: torch.Tensor) -> dict[str, torch.Tensor]:
         """Scalar losses of minibatch ``rows``; the optimiser minimises their sum."""
 
+    @override
     def compute(self, batch: Transitions) -> torch.Tensor:
         if self.warming_up:
             return torch.zeros(len(batch))
@@ -154,6 +158,7 @@ class PredictionReward(IntrinsicReward):
             ]
         return torch.cat(chunks).float().cpu()
 
+    @override
     def update(self, batch: Transitions) -> dict[str, float]:
         if self.warming_up:
             self._fit_statistics(batch, warmup=True)
@@ -177,6 +182,7 @@ class PredictionReward(IntrinsicReward):
         # One device-to-host copy per loss, not one per step.
         return {key: torch.stack([h[key] for h in history]).mean().item() for key in history[0]}
 
+    @override
     def state_dict(self) -> dict[str, Any]:
         return {
             "networks": self.networks.state_dict(),
@@ -187,6 +193,7 @@ class PredictionReward(IntrinsicReward):
             "warmup_steps": self.warmup_steps,
         }
 
+    @override
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.networks.load_state_dict(state["networks"])
         self.optimizer.load_state_dict(state["optimizer"])

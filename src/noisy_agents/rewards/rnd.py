@@ -7,6 +7,7 @@ from typing import Any, ClassVar
 
 import torch
 from torch import nn
+from typing_extensions import override
 
 from noisy_agents.errors import UserError
 from noisy_agents.nn import ConvEncoder, RunningMeanStd, TFLeakyReLU, orthogonal_init_
@@ -44,6 +45,7 @@ class RNDNetwork(nn.Module):
             ]
         self.head = nn.Sequential(*layers)
 
+    @override
     def forward(self, frames: torch.Tensor, sound: torch.Tensor | None = None) -> torch.Tensor:
         h = self.image(frames)
         if self.sound is not None:
@@ -60,6 +62,7 @@ class RNDOptions(PredictionOptions):
     hidden_dim: int = option(512, "predictor's hidden width")
     predictor_proportion: float = option(1.0, "fraction of each rollout the predictor trains on")
 
+    @override
     def check(self) -> None:
         super().check()
         self.within("predictor_proportion", 0.0, 1.0)
@@ -114,6 +117,7 @@ class RND(PredictionReward):
         target = self.networks["target"](frames, sound)
         return (self.networks["predictor"](frames, sound) - target).square().mean(1)
 
+    @override
     def update(self, batch: Transitions) -> dict[str, float]:
         try:
             return super().update(batch)
