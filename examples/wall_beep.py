@@ -37,7 +37,11 @@ WALLS = {
 class WallBeepEnv(gym.Env[dict[str, np.ndarray], int]):
     """A dot in a square room; each wall beeps at its own pitch when the dot runs into it."""
 
-    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "sound_sample_rate": SAMPLE_RATE}
+    metadata: dict[str, Any] = {
+        "render_modes": ["rgb_array"],
+        "sound_sample_rate": SAMPLE_RATE,
+        "episode_counters": ("walls_touched",),  # a column of the trainer's episodes.csv
+    }
 
     def __init__(self, render_mode: str | None = None) -> None:
         self.render_mode = render_mode

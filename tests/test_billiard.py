@@ -252,3 +252,23 @@ def test_write_video_errors(tmp_path) -> None:
     directory.mkdir()
     with pytest.raises(RecordingError, match="ffmpeg could not write"):
         write_video(directory, [frame], np.zeros(10, np.float32), SAMPLE_RATE, 20.0)
+
+
+def test_episode_counters_total_the_collisions_of_each_episode() -> None:
+    from noisy_agents.envs import make_single_env
+    from noisy_agents.envs.physics import ObjectVisitor
+
+    env = make_single_env("Billiard", max_episode_steps=60)
+    _, info = env.reset(seed=3)
+    assert info["episode_counters"] == {"collisions": 0}
+    visitor = ObjectVisitor(env.unwrapped)
+    heard = 0
+    for _ in range(60):
+        _, _, terminated, truncated, info = env.step(visitor.act())
+        visitor.observe(info)
+        heard += info["collisions"]
+        assert info["episode_counters"]["collisions"] == heard
+    assert truncated and heard > 0, "the visitor hits objects within 60 steps"
+    _, info = env.reset()
+    assert info["episode_counters"] == {"collisions": 0}
+    env.close()

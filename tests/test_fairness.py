@@ -32,7 +32,7 @@ def test_phase_two_statistics_see_only_phase_two_rewards(tmp_path):
     config = tiny_config(tmp_path, steps=192, reward_options=TINY_AEP)
     trainer = Trainer(config, RunDirectory.create(config.run_dir, config))
     trainer.train()
-    assert trainer.phase == PREDICT
+    assert trainer.reward_stage == trainer.reward.reward_stage == PREDICT
     assert trainer.normalizer.return_stats.count == 2 * 64
 
 

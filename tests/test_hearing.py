@@ -15,6 +15,7 @@ from noisy_agents.cli import main
 from noisy_agents.envs import make, make_single_env
 from noisy_agents.envs.hearing import HearingObservation, audio_to_float, hearing
 from noisy_agents.errors import UserError
+from noisy_agents.runs import RunDirectory
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "wall_beep.py"
 LEFT, RIGHT, STAY = 3, 4, 0
@@ -147,3 +148,7 @@ def test_guide_example_trains_aep_and_hears_the_walls(wall_beep, tmp_path, capsy
     # Silence plus four walls of distinct pitch (and corners, where two beep at once).
     found = int(capsys.readouterr().out.split("AEP found ")[1].split()[0])
     assert found >= 4
+    # The env's own per-episode count (metadata["episode_counters"]) is a column of the log.
+    episodes = RunDirectory.open(tmp_path / "run").episodes_log().rows()
+    assert len(episodes) == 8  # 256 steps per env: one 200-step episode each
+    assert sum(int(row["walls_touched"]) for row in episodes) > 0

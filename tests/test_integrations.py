@@ -92,7 +92,8 @@ def test_sb3_and_our_trainer_end_phase_one_at_the_same_step(tmp_path):
     from test_trainer import tiny_config, train
 
     ours = train(tiny_config(tmp_path, steps=128, reward_options=TINY_AEP)).metrics_log().rows()
-    phase_one_steps = 64 * sum(float(r["phase"]) != PREDICT for r in ours)
+    # Each row holds the phase after its update: phase 1 ended with the first row in phase 2.
+    phase_one_steps = next(int(r["global_step"]) for r in ours if float(r["phase"]) == PREDICT)
     env = HearingVecEnv("Frostbite", num_envs=2, seed=0)
     callback = IntrinsicRewardCallback("aep", reward_options=TINY_AEP)
     model = PPO("CnnPolicy", env, n_steps=32, batch_size=32, n_epochs=1, seed=0, device="cpu")

@@ -265,7 +265,8 @@ def test_short_aep_run_writes_the_whole_run_directory(tmp_path):
     assert [int(r["global_step"]) for r in rows] == [64, 128, 192]
     for column in ("sps", "intrinsic_reward_mean", "extrinsic_return_mean", "phase", "n_events"):
         assert column in rows[0]
-    assert [float(r["phase"]) for r in rows] == [1.0, 2.0, 2.0]
+    # The phase after each update: the first rollout ended phase 1 (64 steps collected).
+    assert [float(r["phase"]) for r in rows] == [2.0, 2.0, 2.0]
     assert float(rows[-1]["n_events"]) >= 2
     assert float(rows[-1]["intrinsic_reward_mean"]) > 0
     episodes = (run.path / "episodes.csv").read_text().splitlines()[0].split(",")

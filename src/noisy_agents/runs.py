@@ -44,8 +44,6 @@ METRICS_COLUMNS = (
     "sps",
     "intrinsic_reward_mean",
     "extrinsic_return_mean",
-    "phase",
-    "n_events",
 )
 EPISODE_COLUMNS = ("global_step", "env_index", "extrinsic_return", "length")
 

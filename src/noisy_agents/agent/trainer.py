@@ -30,7 +30,6 @@ from noisy_agents.envs import (
     env_seeds,
     make,
     make_single_env,
-    resolve_env_name,
 )
 from noisy_agents.errors import UserError
 from noisy_agents.rewards import EnvSpec, Transitions, make_reward, reward_class
@@ -152,12 +151,12 @@ class Trainer:
         )
         self.normalizer = IntrinsicRewardNormalizer(config.num_envs, config.gamma)
         self.ppo = PPOSettings(
-            config.clip_coef,
-            config.ent_coef,
-            config.vf_coef,
-            config.max_grad_norm,
-            config.update_epochs,
-            config.num_minibatches,
+            clip_coef=config.clip_coef,
+            ent_coef=config.ent_coef,
+            vf_coef=config.vf_coef,
+            max_grad_norm=config.max_grad_norm,
+            update_epochs=config.update_epochs,
+            num_minibatches=config.num_minibatches,
         )
         # On the CPU whatever the device: its state then resumes on any machine.
         self.generator = torch.Generator().manual_seed(config.seed)
@@ -166,13 +165,11 @@ class Trainer:
         self.update = 0
         self.global_step = 0
         self.recent_returns: deque[float] = deque(maxlen=RETURN_WINDOW)
-        self.episode_collisions = np.zeros(config.num_envs, dtype=np.int64)
-        self.phase = self.reward.metrics().get("phase", 0.0)
         if resume:
             self._restore(run.load_checkpoint())
+        self.reward_stage = self.reward.reward_stage
         self.metrics_log = run.metrics_log()
-        in_physics_world = envs is None and resolve_env_name(config.env)[0] == "billiard"
-        self.episodes_log = run.episodes_log(("collisions",) if in_physics_world else ())
+        self.episodes_log = run.episodes_log()
         self.metrics_log.create()
         self.episodes_log.create()
         if resume:
@@ -242,15 +239,11 @@ class Trainer:
                     rollout.dones[t] = torch.from_numpy(ended)
                     rollout.bootstraps[t] = 0.0
                     self.global_step += E
-                    if "collisions" in info:
-                        # An env that just ended reports its last step's collisions in final_info.
-                        self.episode_collisions += np.where(ended, 0, info["collisions"])
                     if ended.any():
                         self._end_episodes(t, ended, terminated, truncated, info, rollout)
 
                 # 2. Intrinsic reward of the rollout, then the reward module learns from it.
                 batch = rollout.transitions()
-                rollout_phase = self.reward.metrics().get("phase", 0.0)
                 intrinsic_raw = self.reward.compute(batch).reshape(T, E)
                 self._check_finite("intrinsic reward", intrinsic_raw)
                 reward_metrics = self.reward.update(batch)
@@ -263,23 +256,18 @@ class Trainer:
                 losses: dict[str, float] = {}
                 if not random_policy:
                     losses = self._ppo(rollout, batch, next_image, intrinsic_raw)
-                if module_metrics.get("phase", 0.0) != self.phase:
+                if self.reward.reward_stage != self.reward_stage:
                     # From the next rollout on the reward is another one (say AEP's phase 2) with
                     # another scale: its statistics start afresh, fed by its own rewards only
                     # (this rollout's old-kind rewards went through the old statistics above).
-                    self.phase = module_metrics["phase"]
+                    self.reward_stage = self.reward.reward_stage
                     self.normalizer = IntrinsicRewardNormalizer(E, config.gamma)
                 self.update += 1
 
                 now = time.perf_counter()
                 steps_per_second = T * E / (now - last_tick)
                 last_tick = now
-                self._log(
-                    steps_per_second,
-                    intrinsic_raw,
-                    losses,
-                    {**reward_metrics, **module_metrics, "phase": rollout_phase},
-                )
+                self._log(steps_per_second, intrinsic_raw, losses, reward_metrics, module_metrics)
                 periodic = (
                     self.update % config.checkpoint_every == 0 or self.update == config.num_updates
                 )
@@ -323,11 +311,11 @@ class Trainer:
                 "extrinsic_return": episode_return,
                 "length": int(final_info["episode"]["l"][env_index]),
             }
-            if "collisions" in final_info:
-                row["collisions"] = int(
-                    self.episode_collisions[env_index] + final_info["collisions"][env_index]
-                )
-                self.episode_collisions[env_index] = 0
+            # An env's own per-episode counts (Billiard's collisions), from EpisodeCounters.
+            counters = final_info.get("episode_counters", {})
+            for name, values in counters.items():
+                if not name.startswith("_") and counters[f"_{name}"][env_index]:
+                    row[name] = values[env_index].item()
             self.episodes_log.append(row)
             self.recent_returns.append(episode_return)
             extrinsic = next((s for s in self.streams if s.head == "ext"), None)
@@ -398,7 +386,8 @@ class Trainer:
         sps: float,
         intrinsic_raw: torch.Tensor,
         losses: dict[str, float],
-        reward_metrics: dict[str, float],
+        reward_losses: dict[str, float],
+        module_metrics: dict[str, float],
     ) -> None:
         returns = list(self.recent_returns)
         row: dict[str, Any] = {
@@ -407,14 +396,9 @@ class Trainer:
             "sps": sps,
             "intrinsic_reward_mean": intrinsic_raw.mean().item(),
             "extrinsic_return_mean": float(np.mean(returns)) if returns else math.nan,
-            "phase": reward_metrics.get("phase", 0.0),
-            "n_events": reward_metrics.get("n_events", 0.0),
+            **module_metrics,
             **losses,
-            **{
-                f"reward/{k}": v
-                for k, v in reward_metrics.items()
-                if k not in ("phase", "n_events")
-            },
+            **{f"reward/{k}": v for k, v in reward_losses.items()},
         }
         self.metrics_log.append(row)
         for key, value in row.items():
@@ -424,9 +408,7 @@ class Trainer:
     def _progress_fields(self, sps: float, module_metrics: dict[str, float]) -> dict[str, Any]:
         returns = list(self.recent_returns)
         fields: dict[str, Any] = {"sps": f"{sps:.0f}"}
-        if "phase" in module_metrics:
-            fields["phase"] = int(module_metrics["phase"])
-            fields["events"] = int(module_metrics.get("n_events", 0))
+        fields.update({name: f"{value:g}" for name, value in module_metrics.items()})
         fields["return"] = f"{np.mean(returns):.1f}" if returns else "-"
         return fields
 
@@ -440,7 +422,6 @@ class Trainer:
             "optimizer": self.optimizer.state_dict(),
             "reward": self.reward.state_dict(),
             "normalizer": self.normalizer.state_dict(),
-            "phase": self.phase,
             "recent_returns": list(self.recent_returns),
             "rng": {
                 "torch": torch.get_rng_state(),
@@ -471,7 +452,6 @@ class Trainer:
             raise UserError(f"the checkpoint does not fit this run's models ({exc})") from None
         self.normalizer.load_state_dict(state["normalizer"])
         self.update, self.global_step = int(state["update"]), int(state["global_step"])
-        self.phase = state["phase"]
         self.recent_returns.extend(state["recent_returns"])
         rng = state["rng"]
         torch.set_rng_state(rng["torch"])

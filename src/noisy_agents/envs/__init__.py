@@ -20,6 +20,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv, VectorEnv
 
+from noisy_agents.envs.counters import EpisodeCounters
 from noisy_agents.envs.doom import DOOM_SCENARIOS, make_doom_env, resolve_scenario
 from noisy_agents.envs.hearing import hearing
 from noisy_agents.envs.sharded import ShardedVectorEnv
@@ -115,7 +116,8 @@ def _is_gymnasium_id(name: str) -> bool:
 
 
 def make_single_env(name: str, **options: Any) -> gym.Env:
-    """One (unvectorised) environment with episode statistics of the extrinsic reward in ``info``.
+    """One (unvectorised) environment with episode statistics of the extrinsic reward in ``info``
+    (and the per-episode totals of the counts its ``metadata["episode_counters"]`` names).
 
     ``options`` go to :func:`noisy_agents.envs.atari.make_atari_env`,
     :func:`noisy_agents.envs.doom.make_doom_env` or the Billiard world. For a Gymnasium id,
@@ -138,6 +140,9 @@ def make_single_env(name: str, **options: Any) -> gym.Env:
             env = _make_gymnasium_env(resolved, options)
     except TypeError as exc:
         raise UserError(f"bad option for environment '{name}': {exc}") from exc
+    counted = env.metadata.get("episode_counters", ())
+    if counted:
+        env = EpisodeCounters(env, counted)
     return gym.wrappers.RecordEpisodeStatistics(env)
 
 

@@ -248,8 +248,8 @@ def run_summary(path: Path) -> str:
     lines = [f"done: {steps:,} steps in {minutes} min {secs:02d} s ({rate:.0f} steps/s), in {path}"]
     phases = run.metrics.get("phase")
     if phases is not None and len(phases) and np.nanmax(phases) >= 2:
-        batch = run.config.batch_size
-        collected = int(np.sum(phases == 1)) * batch
+        # A row holds the phase after its update: the rollout that ended phase 1 logs 2.
+        collected = int(run.metrics["global_step"][np.argmax(phases >= 2)])
         events = int(run.metrics["n_events"][-1])
         lines.append(
             f"  phase 1 (sound clustering): {collected:,} steps, then {events} event classes"

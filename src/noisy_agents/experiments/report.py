@@ -13,6 +13,7 @@ from noisy_agents.experiments.aggregate import (
     METRICS,
     RunData,
     final_scores,
+    find_run_dirs,
     group,
     load_runs,
     mean_std,
@@ -21,6 +22,7 @@ from noisy_agents.experiments.aggregate import (
 )
 from noisy_agents.experiments.plots import plot_loaded_runs
 from noisy_agents.experiments.spec import SWEEP_FILE, saved_info
+from noisy_agents.runs import is_finished
 
 #: The paper's method; every other method in a game counts as its baseline there.
 OURS = "aep"
@@ -45,6 +47,9 @@ def write_report(
     sweeps = [sweep_dir]
     if not saved_info(sweep_dir):
         sweeps = sorted(p.parent for p in sweep_dir.glob(f"*/{SWEEP_FILE}")) or sweeps
+    if finished_only and len(sweeps) > 1:
+        # A sweep still training its first runs has nothing to report yet.
+        sweeps = [s for s in sweeps if any(is_finished(p) for p in find_run_dirs([s]))] or sweeps
     out.parent.mkdir(parents=True, exist_ok=True)
     if sweeps == [sweep_dir]:
         lines = _sweep_section(sweep_dir, out, metric, finished_only, "#", out.stem)

@@ -166,7 +166,7 @@ class IntrinsicRewardCallback(BaseCallback):
             self._pending_state = None
         self._heard = np.zeros((env.num_envs, spec.sound_samples), dtype=np.float32)
         self._steps: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-        self._phase = self.module.metrics().get("phase", 0.0)
+        self._stage = self.module.reward_stage
 
     def _on_rollout_start(self) -> None:
         self._steps = []
@@ -200,9 +200,8 @@ class IntrinsicRewardCallback(BaseCallback):
             raise FloatingPointError(f"non-finite intrinsic reward from method '{self.method}'")
         losses = self.module.update(batch)
         intrinsic = self.normalizer(raw).numpy()
-        phase = self.module.metrics().get("phase", 0.0)
-        if phase != self._phase:  # a new kind of reward: statistics of its own (as the trainer)
-            self._phase = phase
+        if self.module.reward_stage != self._stage:  # another reward: its own statistics
+            self._stage = self.module.reward_stage
             self.normalizer = IntrinsicRewardNormalizer(num_envs, self.model.gamma)
 
         if self.intrinsic_only:
@@ -225,7 +224,6 @@ class IntrinsicRewardCallback(BaseCallback):
             "method": self.method,
             "module": self.module.state_dict(),
             "normalizer": self.normalizer.state_dict(),
-            "phase": self._phase,
         }
 
     def _load_state(self, state: dict[str, Any]) -> None:
@@ -233,7 +231,7 @@ class IntrinsicRewardCallback(BaseCallback):
             raise ValueError(f"the saved state is of method '{state['method']}', not {self.method}")
         self.module.load_state_dict(state["module"])
         self.normalizer.load_state_dict(state["normalizer"])
-        self._phase = state["phase"]
+        self._stage = self.module.reward_stage
 
     def save(self, path: str | Path) -> Path:
         """Write the state to ``path`` (say ``model.zip``'s neighbour ``model.intrinsic.pt``)."""

@@ -52,7 +52,7 @@ class IntrinsicRewardVectorWrapper(VectorWrapper):
         self.intrinsic_only = intrinsic_only
         self.gamma = gamma
         self.normalizer = IntrinsicRewardNormalizer(env.num_envs, gamma)
-        self._phase = self.module.metrics().get("phase", 0.0)
+        self._stage = self.module.reward_stage
         self._pending: list[Transitions] = []
         self._last_obs: dict[str, np.ndarray] | None = None
 
@@ -111,8 +111,7 @@ class IntrinsicRewardVectorWrapper(VectorWrapper):
         )
         self._pending = []
         metrics = {**self.module.update(batch), **self.module.metrics()}
-        phase = self.module.metrics().get("phase", 0.0)
-        if phase != self._phase:
-            self._phase = phase
+        if self.module.reward_stage != self._stage:  # another reward: its own statistics
+            self._stage = self.module.reward_stage
             self.normalizer = IntrinsicRewardNormalizer(self.num_envs, self.gamma)
         return metrics

@@ -324,6 +324,11 @@ class AuditoryEventPrediction(IntrinsicReward):
     def random_actions(self) -> bool:
         return self.collect_randomly and self.phase == COLLECT
 
+    @property
+    @override
+    def reward_stage(self) -> int:
+        return self.phase
+
     @override
     def compute(self, batch: Transitions) -> torch.Tensor:
         features = self.sound_features(batch)
@@ -365,6 +370,8 @@ class AuditoryEventPrediction(IntrinsicReward):
 
     @override
     def metrics(self) -> dict[str, float]:
+        """``phase`` after the last update (the rollout that ends phase 1 logs 2);
+        ``n_events``: clusters so far in phase 1, then K."""
         n_events = len(self.clusters.centres) if self.phase == COLLECT else len(self.event_centres)
         return {"phase": float(self.phase), "n_events": float(n_events)}
 

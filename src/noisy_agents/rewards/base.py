@@ -148,8 +148,15 @@ class IntrinsicReward(ABC):
         """True while the module wants the next rollout collected by a uniform random policy."""
         return False
 
+    @property
+    def reward_stage(self) -> int:
+        """Which reward the module gives: it changes when the reward becomes another one, with
+        another scale (AEP's phase 2), and trainers then restart their reward normaliser."""
+        return 0
+
     def metrics(self) -> dict[str, float]:
-        """Scalars describing the module's state (``phase``, ``n_events``...), logged per update."""
+        """Scalars describing the module's state (AEP: ``phase``, ``n_events``), logged per
+        update as columns of their own; ``update``'s losses go under ``reward/``."""
         return {}
 
     def save_artifacts(self, directory: Path) -> None:  # noqa: B027 - optional, most have none

@@ -62,6 +62,8 @@ class BilliardEnv(gym.Env[dict[str, np.ndarray], int]):
         "render_modes": ["rgb_array"],
         "render_fps": round(1.0 / STEP_SECONDS),
         "sound_sample_rate": SAMPLE_RATE,
+        # Counted per episode into episodes.csv (envs.counters.EpisodeCounters).
+        "episode_counters": ("collisions",),
     }
 
     def __init__(
@@ -88,7 +90,6 @@ class BilliardEnv(gym.Env[dict[str, np.ndarray], int]):
         self.synth = ImpactSynth(SAMPLE_RATE, CLIP_SAMPLES, gain=SOUND_GAIN)
         self.world = BilliardWorld(self.synth, num_objects, materials)
         self._steps = 0
-        self._episode_collisions = 0
 
     @override
     def reset(
@@ -100,7 +101,6 @@ class BilliardEnv(gym.Env[dict[str, np.ndarray], int]):
             self.world.step((0.0, 0.0))
         self.synth.reset()
         self._steps = 0
-        self._episode_collisions = 0
         obs = {"image": self._gray_frame(), "sound": np.zeros(CLIP_SAMPLES, dtype=np.float32)}
         return obs, self._info([])
 
@@ -118,7 +118,6 @@ class BilliardEnv(gym.Env[dict[str, np.ndarray], int]):
                 )
                 collisions.append(hit)
         self._steps += 1
-        self._episode_collisions += len(collisions)
         obs = {"image": self._gray_frame(), "sound": self.synth.pop_clip()}
         truncated = self._steps >= self.max_episode_steps
         return obs, 0.0, False, truncated, self._info(collisions)
@@ -145,7 +144,6 @@ class BilliardEnv(gym.Env[dict[str, np.ndarray], int]):
             "collision_pairs": [(c.body_a.name, c.body_b.name) for c in collisions],
             "collision_materials": [(c.body_a.material, c.body_b.material) for c in collisions],
             "collision_impulses": [c.impulse for c in collisions],
-            "episode_collisions": self._episode_collisions,
             "agent_position": position[:2].astype(np.float32),
         }
 
