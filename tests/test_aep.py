@@ -41,6 +41,7 @@ def synthetic_batch(rng: np.random.Generator, n: int = 128) -> Transitions:
     )
 
 
+@pytest.mark.slow
 def test_classifier_learns_events_caused_by_actions_and_its_reward_falls():
     rng = np.random.default_rng(0)
     aep = make_reward(
@@ -109,6 +110,7 @@ def frostbite_batches() -> list[Transitions]:
     return [record("Frostbite", 256, seed=seed, num_envs=4)[0] for seed in range(3)]
 
 
+@pytest.mark.slow
 def test_phase_switch_and_kmeans_on_real_game_clips(frostbite_batches, tmp_path):
     spec = EnvSpec((4, 84, 84), 18, 2048, ATARI_SAMPLE_RATE)
     aep = make_reward("aep", spec, CPU, seed=0, collect_steps=2048, encoder_dim=32, hidden_dim=32)

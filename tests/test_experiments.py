@@ -120,6 +120,7 @@ def test_unreadable_sweep_files(tmp_path):
 
 
 # ---------------------------------------------------------------- skip and resume, in-process
+@pytest.mark.slow
 def test_failed_run_resumes_from_its_checkpoint_then_is_skipped(tmp_path, monkeypatch):
     config = TrainConfig(env="Pong", method="ppo", torch_threads=1, **TINY)
     run_dir = tmp_path / "Pong/ppo/seed0"
@@ -170,6 +171,7 @@ def sweep_dir(tmp_path_factory) -> Path:
     return root / "out"
 
 
+@pytest.mark.slow
 def test_sweep_on_ray_reruns_only_what_is_unfinished(sweep_dir, monkeypatch):
     import noisy_agents.experiments.sweep as sweep_module
 

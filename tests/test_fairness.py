@@ -67,6 +67,7 @@ class ThreeStepEnv(gym.Env):
         return self._obs(), 1.0, over, over, {}
 
 
+@pytest.mark.slow
 def test_game_over_on_the_time_limits_last_step_is_not_bootstrapped(tmp_path):
     """SB3's ``test_infinite_horizon`` idea with the opposite case: V(s_0) must learn the finite
     return 1 + 0.9 + 0.81 = 2.71, not 10 (what bootstrapping at every episode end gives)."""
@@ -127,6 +128,7 @@ def test_plain_ppo_and_an_extrinsic_arm_share_the_extrinsic_stream():
 
 
 # ---------------------------------------------------------------------------- warm-up
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["icm", "rnd", "rf", "disagreement"])
 def test_baselines_warm_up_on_as_many_random_steps_as_aep_collects(name):
     """About 10K random steps fit the statistics (as large-scale curiosity and RND), whatever

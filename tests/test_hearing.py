@@ -143,6 +143,7 @@ def test_atari_billiard_and_doom_take_the_same_path():
         assert HearingObservation in layers, name
 
 
+@pytest.mark.slow
 def test_guide_example_trains_aep_and_hears_the_walls(wall_beep, tmp_path, capsys):
     wall_beep.main(["--steps", "2048", "--run-dir", str(tmp_path / "run")])
     # Silence plus four walls of distinct pitch (and corners, where two beep at once).

@@ -122,6 +122,7 @@ def test_record_out_is_a_file_path_not_an_ffmpeg_protocol(tmp_path, monkeypatch)
 
 
 # --------------------------------------------------------------------------- faults
+@pytest.mark.slow
 def test_tensorboard_after_resume_keeps_every_step_once(tmp_path):
     """Killed after update 2 was logged but with update 1's checkpoint: the resumed run logs
     update 2 again; TensorBoard must hold steps 64, 128, 192 once each (before, purge_step was
@@ -185,6 +186,7 @@ def test_resume_says_that_episodes_start_afresh(tmp_path):
         Trainer(config, RunDirectory.open(run.path), resume=True).train()
 
 
+@pytest.mark.slow
 def test_a_full_disk_is_one_error_line_and_leaves_a_run_that_restarts(tmp_path):
     # RLIMIT_FSIZE makes every write past the limit fail, as on a full disk (EFBIG for ENOSPC):
     # the run's config and logs fit, its first checkpoint (~20 MB with Adam's state) does not.

@@ -73,6 +73,7 @@ def mspacman():
     return profile_sounds(record_sounds("MsPacman", steps=2048))[0]
 
 
+@pytest.mark.slow
 def test_a_game_whose_sounds_follow_its_rewards_is_event_driven(mspacman):
     """Ms. Pac-Man's pellet sound comes with every pellet's 10 points."""
     assert mspacman.category == "event-driven", mspacman.reason
@@ -80,6 +81,7 @@ def test_a_game_whose_sounds_follow_its_rewards_is_event_driven(mspacman):
     assert mspacman.reward_steps > 20
 
 
+@pytest.mark.slow
 def test_a_game_with_a_constant_track_is_background():
     """Freeway's traffic hum never stops; no reward comes to a random policy's chicken."""
     profile = profile_sounds(record_sounds("Freeway", steps=2048))[0]
@@ -103,6 +105,7 @@ def test_level_of_a_full_scale_sine_is_zero_db():
     assert level_db(np.zeros((1, 100)))[0] < GATE_DB
 
 
+@pytest.mark.slow
 def test_command_writes_table_csv_json_and_figures(tmp_path, capsys):
     out = tmp_path / "sounds"
     assert main(["sounds", "Pong", "--steps", "256", "--num-envs", "2", "--out", str(out)]) == 0
@@ -142,6 +145,7 @@ def test_bad_input_is_one_error_line(argv, message, capsys, tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.slow
 def test_a_trained_runs_policy_can_play(tmp_path, capsys):
     from test_trainer import tiny_config, train
 

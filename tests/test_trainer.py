@@ -84,6 +84,7 @@ def test_intrinsic_returns_are_discounted_along_time_for_each_env():
     torch.testing.assert_close(normalised, (rewards / returns.std(unbiased=False)).float())
 
 
+@pytest.mark.slow
 def test_ppo_learns_a_contextual_bandit():
     """The image says which of 2 actions pays 1: PPO must move from chance to near 1."""
     torch.manual_seed(0)
@@ -233,6 +234,7 @@ def _largest_weight_difference(policy, reference) -> float:
 SAME_UPDATE_TOLERANCE = 1e-10
 
 
+@pytest.mark.slow
 def test_optimised_update_gives_the_straightforward_losses_and_weights(float64_default):
     """ppo_update converts frames once to channels-last floats and gathers minibatches with
     index_select, and the trainer's Adam is fused (all faster on the CPU): on a fixed batch of
@@ -303,6 +305,7 @@ def test_intrinsic_plus_extrinsic_trains_two_value_heads(tmp_path):
     assert np.isfinite(float(run.metrics_log().rows()[-1]["value_loss"]))
 
 
+@pytest.mark.slow
 def test_killed_run_resumes_with_an_unbroken_metrics_file(tmp_path):
     run_dir = tmp_path / "killed"
     command = [
@@ -492,6 +495,7 @@ SMALL_OPTIONS = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", sorted(m for m in REWARDS if m != "test-nan"))
 def test_every_method_trains_end_to_end_on_a_real_game(method, tmp_path):
     run = train(
@@ -535,6 +539,7 @@ def test_help_options_lists_a_methods_options(capsys):
     assert "did you mean rnd" in error_line(capsys)
 
 
+@pytest.mark.slow
 def test_a_run_ends_with_a_summary_and_the_next_commands(tmp_path, capsys):
     run_dir = tmp_path / "run"
     argv = [
