@@ -11,7 +11,8 @@ from noisy_agents.rewards import Transitions
 
 @dataclass
 class Rollout:
-    """``steps x num_envs`` transitions, time-major, on the CPU.
+    """``steps x num_envs`` transitions, time-major, on the CPU, except the policy's log-probs
+    and values, which stay on its device (no per-step copy back).
 
     ``dones[t]`` marks an episode that ended at step ``t``; there ``next_observations[t]`` and
     ``sounds[t]`` hold that episode's true last observation, and ``observation_sounds[t + 1]`` the
@@ -39,8 +40,10 @@ class Rollout:
         observation_shape: tuple[int, ...],
         sound_samples: int,
         value_heads: tuple[str, ...],
+        device: torch.device | None = None,
     ) -> Rollout:
-        """Zeroed tensors for ``steps`` x ``num_envs`` transitions of this observation shape."""
+        """Zeroed tensors for ``steps`` x ``num_envs`` transitions of this observation shape;
+        ``device``: the policy's, for the log-probs and values."""
         shape = (steps, num_envs)
         return cls(
             observations=torch.zeros((*shape, *observation_shape), dtype=torch.uint8),
@@ -48,11 +51,11 @@ class Rollout:
             sounds=torch.zeros((*shape, sound_samples)),
             observation_sounds=torch.zeros((*shape, sound_samples)),
             actions=torch.zeros(shape, dtype=torch.long),
-            log_probs=torch.zeros(shape),
+            log_probs=torch.zeros(shape, device=device),
             extrinsic_rewards=torch.zeros(shape),
             bootstraps=torch.zeros(shape),
             dones=torch.zeros(shape, dtype=torch.bool),
-            values={head: torch.zeros(shape) for head in value_heads},
+            values={head: torch.zeros(shape, device=device) for head in value_heads},
         )
 
     def transitions(self) -> Transitions:

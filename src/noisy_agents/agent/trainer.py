@@ -190,6 +190,14 @@ class Trainer:
             self.spec.observation_shape,
             self.spec.sound_samples,
             tuple(s.head for s in self.streams),
+            self.device,
+        )
+        # Images reach a GPU from pinned memory without blocking; the action's copy back (which
+        # the envs need) is the step's one synchronisation, after which the buffer is free again.
+        staging = torch.empty(
+            (E, *self.spec.observation_shape),
+            dtype=torch.uint8,
+            pin_memory=self.device.type == "cuda",
         )
 
         obs, _ = self.envs.reset()
@@ -222,12 +230,14 @@ class Trainer:
                                 self.action_rng.integers(0, self.spec.num_actions, E)
                             )
                         else:
-                            action, log_prob, _, value = self.policy.act(next_image.to(self.device))
-                            rollout.log_probs[t] = log_prob.cpu()
+                            images = self._on_device(next_image, staging)
+                            action, log_prob, _, value = self.policy.act(images)
+                            rollout.log_probs[t] = log_prob
                             for head, head_values in rollout.values.items():
-                                head_values[t] = value[head].cpu()
-                    rollout.actions[t] = action.cpu()
-                    obs, reward, terminated, truncated, info = self.envs.step(action.cpu().numpy())
+                                head_values[t] = value[head]
+                            action = action.cpu()
+                    rollout.actions[t] = action
+                    obs, reward, terminated, truncated, info = self.envs.step(action.numpy())
                     next_image = torch.from_numpy(obs["image"])
                     next_sound = torch.from_numpy(obs["sound"])
                     ended = np.logical_or(terminated, truncated)
@@ -336,7 +346,7 @@ class Trainer:
         intrinsic_raw: torch.Tensor,
     ) -> dict[str, float]:
         T, E = rollout.actions.shape
-        values = rollout.values
+        values = {head: head_values.cpu() for head, head_values in rollout.values.items()}
         with torch.no_grad():
             next_values = {
                 k: v.cpu() for k, v in self.policy.values(next_image.to(self.device)).items()
@@ -372,10 +382,16 @@ class Trainer:
             rollout.log_probs.reshape(-1).to(self.device),
             advantages.reshape(-1).to(self.device),
             returns,
-            {k: v.reshape(-1).to(self.device) for k, v in values.items()},
+            {k: v.reshape(-1) for k, v in rollout.values.items()},
             self.generator,
         )
         return {**losses, **fit}
+
+    def _on_device(self, images: torch.Tensor, staging: torch.Tensor) -> torch.Tensor:
+        """``images`` on the policy's device; through pinned ``staging`` to a GPU."""
+        if self.device.type == "cpu":
+            return images
+        return staging.copy_(images).to(self.device, non_blocking=True)
 
     def _check_finite(self, what: str, tensor: torch.Tensor) -> None:
         if not torch.isfinite(tensor).all():
