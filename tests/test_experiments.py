@@ -273,7 +273,7 @@ def test_plot_and_report_of_handwritten_runs(tmp_path):
     report = write_report(runs_dir, tmp_path / "out" / "report.md").read_text()
     assert "# Sweep report: hand" in report and "metric `max`" in report
     assert "| aep | **10.5 ± 0.5** | 2 of 2 |" in report  # Frostbite: aep best
-    assert "| icm | **5.5 ± 0.5** | 2 of 2 |" in report  # Pong: icm best
+    assert "| icm | **5.50 ± 0.50** | 2 of 2 |" in report  # Pong: icm best (small: 2 digits)
     assert "AEP beats every baseline in 1 of 2 games" in report  # Billiard has no baseline
     assert "collisions / episode" in report
     assert (tmp_path / "out" / "report-curves.png").exists()

@@ -149,6 +149,8 @@ def _game_table(
     means = [scores[(env, m)][0] for m in methods]
     finite = [mean for mean in means if math.isfinite(mean)]
     best = max(finite) if finite else math.nan
+    # Small scores (Doom's kills per episode) need more digits to tell methods apart.
+    digits = 2 if finite and max(abs(mean) for mean in finite) < 10 else 1
     lines = [
         f"{heading} {env}",
         "",
@@ -157,7 +159,7 @@ def _game_table(
     ]
     for method in methods:
         mean, std, count = scores[(env, method)]
-        cell = f"{mean:.1f} ± {std:.1f}" if count else "no episodes yet"
+        cell = f"{mean:.{digits}f} ± {std:.{digits}f}" if count else "no episodes yet"
         if count and mean == best:
             cell = f"**{cell}**"
         members = groups[(env, method)]
