@@ -31,6 +31,7 @@ from noisy_agents.audio import SoundTextures
 from noisy_agents.config import TrainConfig
 from noisy_agents.envs import available_cores, make
 from noisy_agents.envs.atari import ATARI_SAMPLE_RATE
+from noisy_agents.rewards import reward_class
 
 #: The policy-update settings shared by our PPO and SB3's in the comparison (the paper's table).
 PPO_SETTINGS = dict(
@@ -133,9 +134,12 @@ def _train_and_time(method: str, updates: int, overrides: dict) -> TrainingSpeed
     for key, value in overrides.items():
         setattr(config, key, value)
     config.steps = config.batch_size * updates
-    if method in ("aep", "aep-random-collection", "sound-novelty"):
-        # One rollout of phase 1, so that the timed updates are phase 2's.
-        config.reward_options = {"collect_steps": config.batch_size, **config.reward_options}
+    # One rollout of AEP's phase 1 or of a baseline's random warm-up, so that the timed updates
+    # are the ones that train the policy (both last 10,240 steps in real runs).
+    options = reward_class(method).Options.defaults()
+    for warm_up in ("collect_steps", "init_steps"):
+        if warm_up in options:
+            config.reward_options = {warm_up: config.batch_size, **config.reward_options}
     with tempfile.TemporaryDirectory() as directory:
         config.run_dir = str(Path(directory) / "run")
         run = RunDirectory.create(config.run_dir, config)
