@@ -16,7 +16,7 @@ from test_trainer import TINY_AEP, tiny_config, train
 from noisy_agents.agent.trainer import Trainer, value_streams
 from noisy_agents.config import TrainConfig
 from noisy_agents.envs import env_seeds
-from noisy_agents.rewards import Transitions, make_reward
+from noisy_agents.rewards import REWARDS, IntrinsicReward, Transitions, make_reward, register
 from noisy_agents.rewards.aep import PREDICT
 from noisy_agents.rewards.prediction import WARMUP_STEPS
 from noisy_agents.rewards.registry import reward_options
@@ -221,3 +221,95 @@ def test_sound_regression_is_aep_with_another_target():
         metrics = regression.update(batch)
     assert "regression_loss" in metrics
     assert last < 0.5 * first  # the sounds follow the actions: they become predictable
+
+
+# ------------------------------------------------- the trainer's own rollout bookkeeping
+class CountingEnv(ThreeStepEnv):
+    """Image 60 * t and clip t / 10 at step t of 3 (t = 0 after reset): the final observation
+    (180, 0.3) differs from the next episode's first (0, 0.0)."""
+
+    def _obs(self) -> dict[str, np.ndarray]:
+        image = np.full((4, 84, 84), 60 * self.t, dtype=np.uint8)
+        return {"image": image, "sound": np.full(64, self.t / 10, dtype=np.float32)}
+
+    def step(self, action):
+        self.t += 1
+        return self._obs(), 1.0, self.t == 3, False, {}
+
+
+@pytest.fixture
+def recorder():
+    """A reward module that keeps the batches it is given and pays 1 + (row index mod 5)."""
+
+    @register("test-recorder")
+    class Recorder(IntrinsicReward):
+        batches: list[Transitions] = []
+
+        def compute(self, batch):
+            Recorder.batches.append(batch)
+            return 1.0 + torch.arange(len(batch), dtype=torch.float32) % 5
+
+        def update(self, batch):
+            return {}
+
+        def state_dict(self):
+            return {}
+
+        def load_state_dict(self, state):
+            pass
+
+    yield Recorder
+    del REWARDS["test-recorder"]
+
+
+def counting_envs(num_envs: int = 2) -> SyncVectorEnv:
+    return SyncVectorEnv(
+        [lambda: gym.wrappers.RecordEpisodeStatistics(CountingEnv())] * num_envs,
+        autoreset_mode=AutoresetMode.SAME_STEP,
+    )
+
+
+def test_the_trainer_puts_each_episodes_true_last_observation_in_its_transitions(
+    tmp_path, recorder
+):
+    config = tiny_config(tmp_path, method="test-recorder", steps=64)
+    Trainer(config, RunDirectory.create(config.run_dir, config), envs=counting_envs()).train()
+    (batch,) = recorder.batches
+    steps = torch.arange(32).repeat_interleave(2)  # time-major rows: t * num_envs + env
+    first = steps % 3 == 0
+    ends = steps % 3 == 2  # the step whose action ended an episode
+    assert (batch.observations[:, 0, 0, 0] == 60 * (steps % 3)).all()
+    # At an episode's end the transition leads to its true last frame and clip (180, 0.3), not
+    # to the next episode's first observation, which SAME_STEP autoreset returned instead.
+    assert (batch.next_observations[ends, 0, 0, 0] == 180).all()
+    assert torch.allclose(batch.sounds[ends, 0], torch.tensor(0.3))
+    assert (batch.next_observations[~ends, 0, 0, 0] == 60 * (steps[~ends] % 3 + 1)).all()
+    # The clip heard with each observation: silence after a reset, else the last step's.
+    assert (batch.observation_sounds[first] == 0).all()
+    assert torch.allclose(batch.observation_sounds[~first, 0], (steps[~first] % 3) / 10)
+
+
+@pytest.mark.parametrize(("changed", "weight"), [("gamma", "int_coef"), ("gamma_ext", "ext_coef")])
+def test_each_streams_coefficient_weights_its_advantages(tmp_path, recorder, changed, weight):
+    """With value losses off, the policy's weights after training depend on a stream's discount
+    only through its advantages: not at all when the stream's coefficient is 0."""
+
+    def policy_after(discount: float, coefficient: float) -> dict[str, torch.Tensor]:
+        config = tiny_config(
+            tmp_path / f"{discount}-{coefficient}",
+            method="test-recorder",
+            steps=128,
+            extrinsic=True,
+            vf_coef=0.0,
+            **{changed: discount, weight: coefficient},
+        )
+        run = RunDirectory.create(config.run_dir, config)
+        trainer = Trainer(config, run, envs=counting_envs())
+        trainer.train()
+        return {k: v.clone() for k, v in trainer.policy.state_dict().items()}
+
+    def differs(a: dict, b: dict) -> float:
+        return max((a[k] - b[k]).abs().max().item() for k in a)
+
+    assert differs(policy_after(0.5, 0.0), policy_after(0.95, 0.0)) == 0.0
+    assert differs(policy_after(0.5, 1.0), policy_after(0.95, 1.0)) > 1e-4
