@@ -44,7 +44,7 @@ BAD_TRAIN_INPUTS = [
     (["--reward-option", "features=wave"], "features must be one of"),
     (["--reward-option", "event_count=elbow"], "event_count must be one of"),
     (["--reward-option", "max_events=1"], "max_events must be at least 2"),
-    (["--aep-threshold", "-1"], "novelty_threshold must be positive"),
+    (["--reward-option", "novelty_threshold=-1"], "novelty_threshold must be positive"),
     (["--method", "rnd", "--reward-option", "predictor_proportion=2.0"], "predictor_proportion"),
     (["--method", "rnd", "--reward-option", "init_steps=0"], "init_steps must be a positive"),
     (["--method", "icm", "--reward-option", "feature_dim=0"], "feature_dim and hidden_dim"),

@@ -370,8 +370,8 @@ def error_line(capsys) -> str:
         (["train", "--method", "curiosity"], "unknown method 'curiosity'"),
         (["train", "--reward-option", "wings=2"], "has no option wings"),
         (
-            ["train", "--method", "icm", "--aep-collect-steps", "10"],
-            "--aep-collect-steps applies to",
+            ["train", "--method", "icm", "--reward-option", "collect_steps=10"],
+            "method 'icm' has no option collect_steps",
         ),
     ],
 )

@@ -17,16 +17,6 @@ from noisy_agents.config import POSITIVE_INTS, PRESETS, TrainConfig, preset
 from noisy_agents.errors import UserError
 from noisy_agents.experiments.aggregate import run_summary
 
-#: ``--aep-*`` flags and the AEP option each sets.
-AEP_FLAGS = {
-    "collect_steps": ("--aep-collect-steps", int, "phase-1 budget in agent steps (default 10000)"),
-    "patience_steps": ("--aep-patience", int, "end phase 1 once clusters stop growing this long"),
-    "novelty_threshold": ("--aep-threshold", float, "distance that opens a new sound cluster"),
-    "max_clusters": ("--aep-max-clusters", int, "cap on online sound clusters"),
-    "max_events": ("--aep-max-events", int, "cap on K, the number of event classes"),
-}
-AEP_METHODS = ("aep", "aep-random-collection", "sound-novelty")
-
 
 def parse_key_values(pairs: list[str], flag: str) -> dict[str, Any]:
     """``["a=1", "b=x"]`` -> ``{"a": 1, "b": "x"}``; values are Python literals where they parse,
@@ -99,10 +89,6 @@ def add_train_parser(commands: argparse._SubParsersAction) -> None:
         else:
             kind = str if default is None else type(default)
             train.add_argument(flag, type=kind, help=help_text)
-    for option, (flag, kind, help_text) in AEP_FLAGS.items():
-        train.add_argument(
-            flag, type=positive_int if kind is int else float, dest=f"aep_{option}", help=help_text
-        )
     train.add_argument(
         "--reward-option",
         action="append",
@@ -130,15 +116,6 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         if getattr(args, spec.name) is not None:
             values[spec.name] = getattr(args, spec.name)
     reward_options = dict(values.get("reward_options", {}))
-    method = values.get("method", TrainConfig.method)
-    for option in AEP_FLAGS:
-        value = getattr(args, f"aep_{option}")
-        if value is not None:
-            if method not in AEP_METHODS:
-                raise UserError(
-                    f"{AEP_FLAGS[option][0]} applies to {', '.join(AEP_METHODS)}, not '{method}'"
-                )
-            reward_options[option] = value
     reward_options.update(parse_key_values(args.reward_option, "--reward-option"))
     values["reward_options"] = reward_options
     values["env_options"] = {
