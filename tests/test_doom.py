@@ -101,7 +101,7 @@ def test_same_seed_and_actions_repeat_images_and_sound():
 @pytest.mark.parametrize(
     ("name", "options", "message"),
     [
-        ("Doom/NoSuchMap", {}, "unknown environment 'Doom/NoSuchMap'; did you mean"),
+        ("Doom/DefendTheCentre", {}, "unknown Doom scenario 'DefendTheCentre'; use one of Doom/D"),
         ("Doom/Basic", {"sample_rate": 16000}, "sample_rate must be one of 11025, 22050, 44100"),
         ("Doom/Basic", {"frame_skip": 0}, "frame_skip must be a positive integer"),
         ("Doom/Basic", {"skill": 9}, "skill must be an integer from 1 to 5"),

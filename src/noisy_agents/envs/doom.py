@@ -17,6 +17,7 @@ Facts this module relies on (vizdoom 1.3.2 from PyPI, headless, measured here):
 from __future__ import annotations
 
 import ctypes
+import difflib
 import os
 import re
 import tempfile
@@ -80,15 +81,22 @@ class DoomEpisodeEnd(gym.Wrapper):
 
 
 def resolve_scenario(name: str) -> str | None:
-    """``"Doom/DefendTheCenter"`` (or ``doom/defend_the_center``) -> ``"DefendTheCenter"``."""
-    match = re.fullmatch(r"doom[/:_-]?(.+)", name.strip(), flags=re.IGNORECASE)
+    """``"Doom/DefendTheCenter"`` (or ``doom/defend_the_center``) -> ``"DefendTheCenter"``;
+    ``None`` for a name that is not ``Doom/...``; an unknown scenario raises :class:`UserError`
+    with the close ones."""
+    match = re.fullmatch(r"doom[/:_-](.+)", name.strip(), flags=re.IGNORECASE)
     if match is None:
         return None
     wanted = re.sub(r"[^a-z0-9]", "", match.group(1).lower())
-    for scenario in DOOM_SCENARIOS:
-        if scenario.lower() == wanted:
-            return scenario
-    return None
+    by_canonical = {scenario.lower(): scenario for scenario in DOOM_SCENARIOS}
+    if wanted in by_canonical:
+        return by_canonical[wanted]
+    close = difflib.get_close_matches(wanted, list(by_canonical), n=3, cutoff=0.5)
+    known = [by_canonical[c] for c in close] or list(DOOM_SCENARIOS)
+    raise UserError(
+        f"unknown Doom scenario '{match.group(1)}'; use one of "
+        + ", ".join(f"Doom/{scenario}" for scenario in known)
+    )
 
 
 def check_doom_runtime() -> None:

@@ -182,6 +182,7 @@ def hearing(
         The wrapped env, observing ``{"image": uint8 (frame_stack, image_size, image_size),
         "sound": float32 (n,)}``, with ``metadata["sound_sample_rate"]`` set.
     """
+    wrapped: gym.Env = HearingObservation(env, image_key=image_key, sound_key=sound_key)
     rate = sample_rate if sample_rate is not None else env.metadata.get("sound_sample_rate")
     if isinstance(rate, bool) or not isinstance(rate, int | float) or not rate > 0:
         raise UserError(
@@ -191,7 +192,6 @@ def hearing(
     for name, value in (("image_size", image_size), ("frame_stack", frame_stack)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise UserError(f"{name} must be a positive integer, got {value!r}")
-    wrapped: gym.Env = HearingObservation(env, image_key=image_key, sound_key=sound_key)
     wrapped = ResizeAndStackImages(wrapped, size=image_size, stack=frame_stack)
     wrapped.metadata = {**wrapped.metadata, "sound_sample_rate": int(rate)}
     return wrapped
