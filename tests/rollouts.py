@@ -6,7 +6,21 @@ import numpy as np
 import torch
 
 from noisy_agents.envs import make
-from noisy_agents.rewards import EnvSpec, Transitions
+from noisy_agents.rewards import EnvSpec, IntrinsicReward, Transitions
+
+
+class StatelessReward(IntrinsicReward):
+    """A test reward module's base: it learns nothing and saves nothing; subclasses define
+    ``compute``."""
+
+    def update(self, batch):
+        return {}
+
+    def state_dict(self):
+        return {}
+
+    def load_state_dict(self, state):
+        pass
 
 
 def record(

@@ -9,14 +9,14 @@ import pytest
 import torch
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
-from rollouts import record
+from rollouts import StatelessReward, record
 from test_aep import SPEC, synthetic_batch
 from test_trainer import TINY_AEP, tiny_config, train
 
 from noisy_agents.agent.trainer import Trainer, value_streams
 from noisy_agents.config import TrainConfig
 from noisy_agents.envs import env_seeds
-from noisy_agents.rewards import REWARDS, IntrinsicReward, Transitions, make_reward, register
+from noisy_agents.rewards import REWARDS, Transitions, make_reward, register
 from noisy_agents.rewards.aep import PREDICT
 from noisy_agents.rewards.prediction import WARMUP_STEPS
 from noisy_agents.rewards.registry import reward_options
@@ -242,21 +242,12 @@ def recorder():
     """A reward module that keeps the batches it is given and pays 1 + (row index mod 5)."""
 
     @register("test-recorder")
-    class Recorder(IntrinsicReward):
+    class Recorder(StatelessReward):
         batches: list[Transitions] = []
 
         def compute(self, batch):
             Recorder.batches.append(batch)
             return 1.0 + torch.arange(len(batch), dtype=torch.float32) % 5
-
-        def update(self, batch):
-            return {}
-
-        def state_dict(self):
-            return {}
-
-        def load_state_dict(self, state):
-            pass
 
     yield Recorder
     del REWARDS["test-recorder"]

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from rollouts import StatelessReward
 
 from noisy_agents.agent.networks import ActorCritic
 from noisy_agents.agent.normalization import IntrinsicRewardNormalizer
@@ -23,7 +24,7 @@ from noisy_agents.cli import main
 from noisy_agents.config import TrainConfig
 from noisy_agents.envs import make
 from noisy_agents.nn import FloatFrames
-from noisy_agents.rewards import REWARDS, IntrinsicReward, register
+from noisy_agents.rewards import REWARDS, register
 from noisy_agents.runs import RunDirectory
 
 TINY = dict(
@@ -432,7 +433,7 @@ def test_checkpoint_from_another_config_is_refused(tmp_path, capsys):
 @pytest.fixture
 def nan_reward():
     @register("test-nan")
-    class NanReward(IntrinsicReward):
+    class NanReward(StatelessReward):
         """A NaN in its second rollout's rewards."""
 
         calls = 0
@@ -442,15 +443,6 @@ def nan_reward():
             rewards = torch.zeros(len(batch))
             rewards[3] = float("nan") if NanReward.calls == 2 else 0.0
             return rewards
-
-        def update(self, batch):
-            return {}
-
-        def state_dict(self):
-            return {}
-
-        def load_state_dict(self, state):
-            pass
 
     yield "test-nan"
     del REWARDS["test-nan"]
