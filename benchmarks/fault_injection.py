@@ -8,7 +8,9 @@ SIGKILL after a random delay (so kills land during rollouts, PPO updates and che
 checks that no process of the killed run is left, then runs ``noisy-agents resume`` until the run
 finishes (killing resumes too, on some trials). At the end it checks that ``metrics.csv`` holds
 every update exactly once, ``episodes.csv`` no step beyond the last update, the checkpoint loads,
-and TensorBoard's scalars hold each step once. It prints one line per trial and a summary.
+and TensorBoard's scalars hold each step once, and compares the run with one that nobody killed:
+the same weights, the same ``metrics.csv`` (timings aside) and the same ``episodes.csv`` mean
+that every resume was exact. It prints one line per trial and a summary.
 """
 
 from __future__ import annotations
@@ -96,6 +98,24 @@ def check(run_dir: Path) -> list[str]:
     return problems
 
 
+def untimed_rows(path: Path) -> list[dict[str, str]]:
+    with open(path) as handle:
+        return [{k: v for k, v in row.items() if k != "sps"} for row in csv.DictReader(handle)]
+
+
+def same_as(run_dir: Path, reference: Path) -> bool:
+    """The same final weights, metrics (timings aside) and episodes as ``reference``."""
+    weights = [
+        torch.load(path / "checkpoints" / "latest.pt", weights_only=True)["policy"]
+        for path in (run_dir, reference)
+    ]
+    return (
+        all(torch.equal(weights[0][key], weights[1][key]) for key in weights[1])
+        and untimed_rows(run_dir / "metrics.csv") == untimed_rows(reference / "metrics.csv")
+        and untimed_rows(run_dir / "episodes.csv") == untimed_rows(reference / "episodes.csv")
+    )
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=10)
@@ -103,9 +123,9 @@ def main() -> int:
     args = parser.parse_args()
     rng = random.Random(args.seed)
     exe = [sys.executable, "-m", "noisy_agents"]
-    totals = {"kills": 0, "left": 0, "failed": 0}
+    totals = {"kills": 0, "left": 0, "failed": 0, "exact": 0}
     with tempfile.TemporaryDirectory() as tmp:
-        for trial in range(args.trials):
+        for trial in range(-1, args.trials):  # trial -1: the reference, not killed
             run_dir = Path(tmp) / f"trial{trial}"
             train = [
                 *exe,
@@ -130,6 +150,9 @@ def main() -> int:
                 str(run_dir),
                 "--no-progress",
             ]
+            if trial < 0:
+                subprocess.run(train, capture_output=True, check=True)
+                continue
             kills, left = 0, 0
             killed, stray = run_killed(train, rng.uniform(3.0, 12.0))
             kills += killed
@@ -149,14 +172,21 @@ def main() -> int:
                 if subprocess.run(command, capture_output=True).returncode == 0:
                     break
             problems = check(run_dir) if (run_dir / "metrics.csv").exists() else ["no run"]
+            exact = not problems and same_as(run_dir, Path(tmp) / "trial-1")
             totals["kills"] += kills
             totals["left"] += left
             totals["failed"] += bool(problems)
+            totals["exact"] += exact
             status = "ok" if not problems else "; ".join(problems)
-            print(f"trial {trial}: {kills} kill(s), {left} process(es) left, {status}", flush=True)
+            print(
+                f"trial {trial}: {kills} kill(s), {left} process(es) left, {status}, "
+                f"{'the same run as the unkilled one' if exact else 'NOT the unkilled run'}",
+                flush=True,
+            )
     print(
         f"{args.trials} trials, {totals['kills']} SIGKILLs, {totals['left']} processes left, "
-        f"{totals['failed']} runs with lost or duplicated rows"
+        f"{totals['failed']} runs with lost or duplicated rows, {totals['exact']} the same run "
+        "as the unkilled one (weights, metrics, episodes)"
     )
     return 1 if totals["left"] or totals["failed"] else 0
 

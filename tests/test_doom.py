@@ -7,11 +7,13 @@ import pytest
 from test_billiard import audio_track
 from test_trainer import TINY, train
 
+from noisy_agents.agent.trainer import Trainer
 from noisy_agents.cli import main
 from noisy_agents.config import TrainConfig
 from noisy_agents.envs import doom, make, make_single_env
 from noisy_agents.errors import UserError
 from noisy_agents.experiments.spec import load_sweep
+from noisy_agents.runs import RunDirectory
 
 NOOP = 0
 
@@ -138,6 +140,24 @@ def test_methods_train_on_doom(method, tmp_path):
     rows = run.metrics_log().rows()
     assert [int(r["update"]) for r in rows] == [1, 2]
     assert all(np.isfinite(float(r["intrinsic_reward_mean"])) for r in rows)
+
+
+def test_a_resumed_doom_run_says_why_its_episodes_start_afresh(tmp_path):
+    """A replayed ViZDoom game sounds a little different (its OpenAL mixer keeps state across
+    episodes), so the resume does not pretend to be exact."""
+    config = TrainConfig(
+        env="Doom/Basic",
+        method="ppo",
+        steps=128,
+        checkpoint_every=1,
+        run_dir=str(tmp_path / "run"),
+        **{**TINY, "vectorization": "sync"},
+    )
+    run = train(config)
+    (run.checkpoints / "update_000001.pt").replace(run.latest_checkpoint)
+    with pytest.warns(UserWarning, match=r"fresh episodes \(ViZDoom's OpenAL mixer carries"):
+        Trainer(config, RunDirectory.open(run.path), resume=True).train()
+    assert [int(row["update"]) for row in run.metrics_log().rows()] == [1, 2]
 
 
 def test_record_writes_the_doom_sound_track(tmp_path):

@@ -15,7 +15,14 @@ import pytest
 from ale_py.env import AtariEnv
 from gymnasium.vector import AutoresetMode
 
-from noisy_agents.envs import PAPER_GAMES, make, make_single_env, resolve_env_name
+from noisy_agents.envs import (
+    PAPER_GAMES,
+    env_seeds,
+    make,
+    make_single_env,
+    replay,
+    resolve_env_name,
+)
 from noisy_agents.envs.atari import ATARI_SAMPLE_RATE, SAMPLES_PER_FRAME
 from noisy_agents.envs.sharded import ShardedVectorEnv
 from noisy_agents.errors import UserError
@@ -205,6 +212,56 @@ def test_shared_memory_gives_the_pickled_observations_and_owned_arrays():
     np.testing.assert_array_equal(first["image"], kept)  # later steps did not overwrite it
     pickled.close()
     shared.close()
+
+
+def play(env, actions) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Observations of ``actions`` played on one env, resetting it where an episode ends."""
+    seen = []
+    for action in actions:
+        obs, _, terminated, truncated, _ = env.step(int(action))
+        if terminated or truncated:
+            obs, _ = env.reset()
+        seen.append((obs["image"], obs["sound"]))
+    return seen
+
+
+def test_a_fresh_env_replays_the_record_of_another(monkeypatch):
+    """Three segments of 20 steps in 15-step episodes: the record (seed, segment, the current
+    segment's actions and resets) brings a fresh env to the same observation, and from there
+    both play the same images and sounds, through episode ends and a new segment."""
+    monkeypatch.setattr(replay, "SEGMENT_STEPS", 20)
+    original = make_single_env("Frostbite", max_episode_steps=15)
+    original.reset(seed=3)
+    play(original, random_actions(18, 80, seed=1))  # new segments at steps 30 and 60
+    record = original.get_wrapper_attr("replay_record")
+    assert record["segment"] == 2 and record["history"].count(replay.RESET) == 1
+    copy = make_single_env("Frostbite", max_episode_steps=15)
+    copy.set_wrapper_attr("replay_record", record)
+    obs, _ = copy.reset()
+    np.testing.assert_array_equal(obs["image"], original.get_wrapper_attr("_stack"))
+    later = random_actions(18, 30, seed=2)
+    for (image, sound), (image_copy, sound_copy) in zip(
+        play(original, later), play(copy, later), strict=True
+    ):
+        np.testing.assert_array_equal(image, image_copy)
+        np.testing.assert_array_equal(sound, sound_copy)
+    assert copy.get_wrapper_attr("replay_record") == original.get_wrapper_attr("replay_record")
+
+
+def test_a_sharded_env_gets_and_sets_attributes_in_every_shard():
+    sharded = make("Frostbite", num_envs=3, seed=5, vectorization="shards", num_shards=2)
+    records = sharded.get_attr("replay_record")
+    assert [record["seed"] for record in records] == env_seeds(5, 3)
+    sharded.set_attr("replay_record", [None, None, {**records[2], "seed": 7}])
+    sharded.reset()
+    assert [record["seed"] for record in sharded.call("replay_record")] == [
+        *env_seeds(5, 3)[:2],
+        7,
+    ]
+    with pytest.raises(AttributeError, match="no_such_attribute"):
+        sharded.get_attr("no_such_attribute")
+    sharded.step(np.zeros(3, dtype=np.int64))  # every shard still answers in turn
+    sharded.close()
 
 
 def failing_env():

@@ -5,9 +5,12 @@ from __future__ import annotations
 
 import json
 import resource
+import shutil
 import signal
 import subprocess
 import sys
+import warnings
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +22,7 @@ from test_trainer import error_line, tiny_config, train
 from noisy_agents.agent.trainer import Trainer
 from noisy_agents.cli import main
 from noisy_agents.config import TrainConfig
+from noisy_agents.envs import replay
 from noisy_agents.errors import UserError
 from noisy_agents.recording import write_video
 from noisy_agents.runs import CsvLog, RunDirectory
@@ -176,13 +180,84 @@ def test_a_half_written_row_is_not_read(tmp_path):
     assert [row["update"] for row in log.rows()] == ["1"]
 
 
-def test_resume_says_that_episodes_start_afresh(tmp_path):
-    """ALE's saved state does not replay a hearing game (benchmarks/ale_state_audio.py: other
-    clips on 9-37 of 50 steps), so a resumed run cannot replay its episodes: it says so."""
+def resumed_copy(run: RunDirectory, update: int, path: Path) -> RunDirectory:
+    """A copy of ``run`` as a SIGKILL right after update ``update``'s checkpoint leaves it: the
+    logs and TensorBoard files of the later updates stay (the resume must drop them)."""
+    shutil.copytree(run.path, path)
+    copy = RunDirectory.open(path)
+    (copy.checkpoints / f"update_{update:06d}.pt").replace(copy.latest_checkpoint)
+    for checkpoint in copy.periodic_checkpoints():
+        if int(checkpoint.stem.split("_")[1]) > update:
+            checkpoint.unlink()
+    return copy
+
+
+def assert_identical(a, b, where: str) -> None:
+    """``a == b`` through dicts, lists and tensors (same dtype, shape and bits)."""
+    if isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for key in a:
+            assert_identical(a[key], b[key], f"{where}.{key}")
+    elif isinstance(a, list | tuple):
+        assert len(a) == len(b), where
+        for index, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_identical(x, y, f"{where}[{index}]")
+    elif isinstance(a, torch.Tensor):
+        assert a.dtype == b.dtype and torch.equal(a, b), where
+    else:
+        assert a == b or (a != a and b != b), where  # NaN equals NaN here
+
+
+def assert_same_run(first: RunDirectory, second: RunDirectory) -> None:
+    """Same weights, reward module, metrics (timings aside) and episodes, bit for bit."""
+    a, b = (torch.load(r.latest_checkpoint, weights_only=True) for r in (first, second))
+    for key in ("policy", "optimizer", "reward", "normalizer", "envs", "rng"):
+        assert_identical(a[key], b[key], key)
+    untimed = [{k: v for k, v in row.items() if k != "sps"} for row in first.metrics_log().rows()]
+    assert untimed == [
+        {k: v for k, v in row.items() if k != "sps"} for row in second.metrics_log().rows()
+    ]
+    assert first.episodes_log().rows() == second.episodes_log().rows()
+
+
+@pytest.mark.parametrize(
+    ("env", "method", "resume_at", "overrides"),
+    [
+        # Two shards: the records travel through the worker. Segments of 50 steps and 30-step
+        # episodes: at update 2 (64 steps per env) the envs are 4 steps into their second
+        # segment, AEP in its phase 2.
+        ("Frostbite", "aep", 2, {"torch_threads": 2, "env_options": {"max_episode_steps": 30}}),
+        # Billiard's PyBullet world, and impact sounds still ringing at the checkpoint; RND
+        # still in its random warm-up at update 1.
+        ("Billiard", "rnd", 1, {"vectorization": "sync", "env_options": {"max_episode_steps": 40}}),
+    ],
+    ids=["atari-aep", "billiard-rnd"],
+)
+def test_a_resumed_run_is_the_run_it_would_have_been(
+    env, method, resume_at, overrides, tmp_path, monkeypatch
+):
+    monkeypatch.setattr(replay, "SEGMENT_STEPS", 50)
+    config = tiny_config(
+        tmp_path, env=env, method=method, steps=256, checkpoint_every=1, **overrides
+    )
+    straight = train(config)
+    resumed = resumed_copy(straight, resume_at, tmp_path / "resumed")
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message="resuming with fresh episodes")
+        Trainer(replace(config, run_dir=str(resumed.path)), resumed, resume=True).train()
+    assert len(straight.episodes_log().rows()) >= 4  # episodes ended before and after update 1
+    assert_same_run(straight, resumed)
+
+
+def test_envs_that_do_not_replay_resume_with_fresh_episodes(tmp_path):
+    """An env whose replay gives another observation (here: its record is tampered with) is
+    not trusted: the resume says so and starts fresh episodes."""
     config = tiny_config(tmp_path, method="ppo", steps=128, checkpoint_every=1)
     run = train(config)
-    (run.checkpoints / "update_000001.pt").replace(run.latest_checkpoint)
-    with pytest.warns(UserWarning, match="resuming with fresh episodes"):
+    state = torch.load(run.checkpoints / "update_000001.pt", weights_only=True)
+    state["envs"]["records"][1]["history"][0] = 1 - state["envs"]["records"][1]["history"][0]
+    torch.save(state, run.latest_checkpoint)
+    with pytest.warns(UserWarning, match=r"resuming with fresh episodes \(env\(s\) 1 replayed"):
         Trainer(config, RunDirectory.open(run.path), resume=True).train()
 
 

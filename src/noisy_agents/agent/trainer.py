@@ -5,6 +5,7 @@ Read top to bottom, as CleanRL's ``ppo_atari.py``; every hyper-parameter is in `
 
 from __future__ import annotations
 
+import hashlib
 import math
 import random
 import time
@@ -35,13 +36,10 @@ from noisy_agents.errors import UserError
 from noisy_agents.rewards import EnvSpec, Transitions, make_reward, reward_class
 from noisy_agents.runs import RunDirectory
 
-#: Why a resumed run plays fresh episodes rather than the ones it was in: with ale-py 0.12.1,
-#: replaying from ``cloneState(include_rng=True)`` gives other clips on 9-37 of 50 steps (and on
-#: Assault other images), ``benchmarks/ale_state_audio.py``; Billiard's PyBullet world and
-#: pending impact sounds are not saved either.
+#: What a resume that cannot replay its envs (see ``envs/replay.py``) still continues.
 RESUMED_EPISODES = (
-    "resuming with fresh episodes: the model, optimiser, reward module and RNGs continue "
-    "exactly, the emulators do not (ALE's saved state omits the sound generator's)"
+    "resuming with fresh episodes ({reason}): the model, optimiser, reward module and RNGs "
+    "continue exactly, the episodes do not"
 )
 #: Episodes averaged into ``extrinsic_return_mean``.
 RETURN_WINDOW = 20
@@ -165,8 +163,12 @@ class Trainer:
         self.update = 0
         self.global_step = 0
         self.recent_returns: deque[float] = deque(maxlen=RETURN_WINDOW)
+        #: The observation the envs stand at: (images, sounds), one row per env.
+        self.next_observation: tuple[torch.Tensor, torch.Tensor]
         if resume:
             self._restore(run.load_checkpoint())
+        else:
+            self._observe(self.envs.reset()[0])
         self.reward_stage = self.reward.reward_stage
         self.metrics_log = run.metrics_log()
         self.episodes_log = run.episodes_log()
@@ -200,9 +202,7 @@ class Trainer:
             pin_memory=self.device.type == "cuda",
         )
 
-        obs, _ = self.envs.reset()
-        next_image = torch.from_numpy(obs["image"])
-        next_sound = torch.from_numpy(obs["sound"])
+        next_image, next_sound = self.next_observation
         progress = tqdm(
             total=config.steps,
             initial=self.global_step,
@@ -251,6 +251,7 @@ class Trainer:
                     self.global_step += E
                     if ended.any():
                         self._end_episodes(t, ended, terminated, truncated, info, rollout)
+                self.next_observation = (next_image, next_sound)
 
                 # 2. Intrinsic reward of the rollout, then the reward module learns from it.
                 batch = rollout.transitions()
@@ -387,6 +388,12 @@ class Trainer:
         )
         return {**losses, **fit}
 
+    def _observe(self, observation: dict[str, np.ndarray]) -> None:
+        self.next_observation = (
+            torch.from_numpy(observation["image"]),
+            torch.from_numpy(observation["sound"]),
+        )
+
     def _on_device(self, images: torch.Tensor, staging: torch.Tensor) -> torch.Tensor:
         """``images`` on the policy's device; through pinned ``staging`` to a GPU."""
         if self.device.type == "cpu":
@@ -439,6 +446,7 @@ class Trainer:
             "reward": self.reward.state_dict(),
             "normalizer": self.normalizer.state_dict(),
             "recent_returns": list(self.recent_returns),
+            "envs": self._env_state(),
             "rng": {
                 "torch": torch.get_rng_state(),
                 # Action sampling on a GPU draws from the CUDA generators.
@@ -480,8 +488,40 @@ class Trainer:
         np.random.set_state((name, np.array(keys, dtype=np.uint32), position, has_gauss, cached))
         random.setstate(rng["python"])
         self.action_rng.bit_generator.state = rng["actions"]
-        warnings.warn(RESUMED_EPISODES, stacklevel=2)
+        self._restore_envs(state.get("envs"))
+
+    def _env_state(self) -> dict[str, list[Any]]:
+        """What an exact resume needs of the envs: each one's replay record, and a digest of the
+        observation it stands at, by which the resume checks the replay."""
+        try:
+            records = list(self.envs.get_attr("replay_record"))
+        except AttributeError:  # envs given to the trainer, without ReplayableEpisodes
+            records = [None] * self.config.num_envs
+        return {"records": records, "digests": observation_digests(*self.next_observation)}
+
+    def _restore_envs(self, saved: dict[str, list[Any]] | None) -> None:
+        """Replay the envs to where they stood at the checkpoint; where that is not possible,
+        start fresh episodes (seeded by the update) and say why."""
+        records = saved["records"] if saved else []
+        if records and None not in records:
+            self.envs.set_attr("replay_record", records)
+            self._observe(self.envs.reset()[0])
+            digests = observation_digests(*self.next_observation)
+            differ = [
+                i
+                for i, pair in enumerate(zip(digests, saved["digests"], strict=True))
+                if pair[0] != pair[1]
+            ]
+            if not differ:
+                return
+            reason = f"env(s) {', '.join(map(str, differ))} replayed to other observations"
+        elif saved is None:
+            reason = "the checkpoint predates replay records"
+        else:
+            reason = self.envs.metadata.get("not_replayable", "these envs keep no replay record")
+        warnings.warn(RESUMED_EPISODES.format(reason=reason), stacklevel=3)
         self.envs.reset(seed=env_seeds(self.config.seed, self.config.num_envs, self.update))
+        self._observe(self.envs.reset()[0])
 
 
 def explained_variance(predicted: torch.Tensor, target: torch.Tensor) -> float:
@@ -491,6 +531,16 @@ def explained_variance(predicted: torch.Tensor, target: torch.Tensor) -> float:
     if variance == 0:
         return math.nan
     return 1.0 - (target - predicted).var().item() / variance
+
+
+def observation_digests(images: torch.Tensor, sounds: torch.Tensor) -> list[str]:
+    """A short hash of each env's observation (image and sound bytes)."""
+    return [
+        hashlib.blake2b(
+            image.numpy().tobytes() + sound.numpy().tobytes(), digest_size=16
+        ).hexdigest()
+        for image, sound in zip(images, sounds, strict=True)
+    ]
 
 
 def numpy_global_state() -> list[Any]:

@@ -23,6 +23,7 @@ from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv, Vecto
 from noisy_agents.envs.counters import EpisodeCounters
 from noisy_agents.envs.doom import DOOM_SCENARIOS, make_doom_env, resolve_scenario
 from noisy_agents.envs.hearing import hearing
+from noisy_agents.envs.replay import ReplayableEpisodes
 from noisy_agents.envs.sharded import ShardedVectorEnv
 from noisy_agents.errors import UserError
 
@@ -117,7 +118,9 @@ def _is_gymnasium_id(name: str) -> bool:
 
 def make_single_env(name: str, **options: Any) -> gym.Env:
     """One (unvectorised) environment with episode statistics of the extrinsic reward in ``info``
-    (and the per-episode totals of the counts its ``metadata["episode_counters"]`` names).
+    (and the per-episode totals of the counts its ``metadata["episode_counters"]`` names), that
+    can replay its recent history (:class:`~noisy_agents.envs.replay.ReplayableEpisodes`, for
+    an exact resume).
 
     ``options`` go to :func:`noisy_agents.envs.atari.make_atari_env`,
     :func:`noisy_agents.envs.doom.make_doom_env` or the Billiard world. For a Gymnasium id,
@@ -143,7 +146,10 @@ def make_single_env(name: str, **options: Any) -> gym.Env:
     counted = env.metadata.get("episode_counters", ())
     if counted:
         env = EpisodeCounters(env, counted)
-    return gym.wrappers.RecordEpisodeStatistics(env)
+    env = gym.wrappers.RecordEpisodeStatistics(env)
+    if isinstance(env.action_space, gym.spaces.Discrete):
+        env = ReplayableEpisodes(env)
+    return env
 
 
 HEARING_OPTIONS = ("image_key", "sound_key", "sample_rate", "image_size", "frame_stack")

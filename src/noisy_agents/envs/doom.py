@@ -182,5 +182,11 @@ def make_doom_env(
     env = hearing(env, image_key="screen", sound_key="audio", sample_rate=sample_rate)
     if max_episode_steps is not None:
         env = gym.wrappers.TimeLimit(env, max_episode_steps=max_episode_steps)
-    env.metadata = {**env.metadata, "sound_clip_seconds": frame_skip / DOOM_TICS_PER_SECOND}
+    env.metadata = {
+        **env.metadata,
+        "sound_clip_seconds": frame_skip / DOOM_TICS_PER_SECOND,
+        # Measured: a fresh game replaying a segment's actions shows the same images, but the
+        # clips of 24-34% of the following steps differ by up to 2 int16 steps.
+        "not_replayable": "ViZDoom's OpenAL mixer carries state from episode to episode",
+    }
     return env

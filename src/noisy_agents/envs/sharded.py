@@ -87,6 +87,8 @@ def _step_shard(
             elif command == "reset":
                 observations, info = envs.reset(**argument)
                 connection.send(("ok", (_deliver(observations, views), info)))
+            elif command in ("call", "set_attr"):
+                connection.send(_attribute_access(envs, command, argument))
             elif command == "close":
                 break
     except (KeyboardInterrupt, EOFError):
@@ -97,6 +99,19 @@ def _step_shard(
         if envs is not None:
             envs.close()
         connection.close()
+
+
+def _attribute_access(envs: SyncVectorEnv, command: str, argument: Any) -> tuple[str, Any]:
+    """The answer to a ``call`` or ``set_attr``: its result, or the exception it raised (which
+    the main process raises; the worker goes on)."""
+    try:
+        if command == "call":
+            name, args, kwargs = argument
+            return "ok", envs.call(name, *args, **kwargs)
+        envs.set_attr(*argument)
+        return "ok", None
+    except Exception as exc:  # noqa: BLE001 - raised in the main process
+        return "raise", exc
 
 
 class ShardedVectorEnv(VectorEnv):
@@ -190,6 +205,34 @@ class ShardedVectorEnv(VectorEnv):
         )
 
     @override
+    def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
+        for connection in self._connections:
+            connection.send(("call", (name, args, kwargs)))
+        answers = [_attribute_access(self.local, "call", (name, args, kwargs))]
+        answers += [self._receive(connection, answered=True) for connection in self._connections]
+        return tuple(result for part in _results(answers) for result in part)
+
+    @override
+    def get_attr(self, name: str) -> tuple[Any, ...]:
+        return self.call(name)
+
+    @override
+    def set_attr(self, name: str, values: list[Any] | tuple[Any, ...] | Any) -> None:
+        if not isinstance(values, list | tuple):
+            values = [values] * self.num_envs
+        if len(values) != self.num_envs:
+            raise ValueError(f"set_attr needs {self.num_envs} values, got {len(values)}")
+        parts = [
+            list(values[start : start + size])
+            for start, size in zip(self.shard_starts, self.shard_sizes, strict=True)
+        ]
+        for connection, part in zip(self._connections, parts[1:], strict=True):
+            connection.send(("set_attr", (name, part)))
+        answers = [_attribute_access(self.local, "set_attr", (name, parts[0]))]
+        answers += [self._receive(connection, answered=True) for connection in self._connections]
+        _results(answers)
+
+    @override
     def close_extras(self, **kwargs: Any) -> None:
         for connection in self._connections:
             with contextlib.suppress(BrokenPipeError, OSError):  # that worker already exited
@@ -223,7 +266,9 @@ class ShardedVectorEnv(VectorEnv):
             for start, size in zip(self.shard_starts, self.shard_sizes, strict=True)
         ]
 
-    def _receive(self, connection: Connection) -> Any:
+    def _receive(self, connection: Connection, answered: bool = False) -> Any:
+        """The worker's payload; with ``answered``, its ``(status, payload)`` answer to a
+        ``call`` or ``set_attr``."""
         if not connection.poll(self.timeout):
             raise RuntimeError(
                 f"an env worker process gave no answer in {self.timeout:.0f} s; it hangs or is "
@@ -235,7 +280,15 @@ class ShardedVectorEnv(VectorEnv):
             raise RuntimeError("an env worker process died; see its output above") from None
         if status == "error":
             raise RuntimeError(f"an env worker process failed: {payload}")
-        return payload
+        return (status, payload) if answered else payload
+
+
+def _results(answers: Sequence[tuple[str, Any]]) -> list[Any]:
+    """The shards' results, once every shard has answered; the first exception is raised."""
+    for status, payload in answers:
+        if status == "raise":
+            raise payload
+    return [payload for _, payload in answers]
 
 
 def _rows(batch: Any, rows: slice) -> Any:
