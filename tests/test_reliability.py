@@ -108,6 +108,10 @@ def test_sweep_files_cannot_write_outside_out(tmp_path, capsys):
         ({"envs": ["/tmp/Pong"], "methods": ["ppo"]}, "cannot name a directory"),
         ({"envs": ["Pong"], "methods": ["ppo"], "train": {"learning_rate": "1e-2"}}, "a number"),
         ({"envs": ["Pong"], "methods": ["ppo"], "train": {"gamma": 1.5}}, "--gamma must be in"),
+        (
+            {"envs": ["Pong"], "methods": ["ppo"], "train": {"env_options": {"noop_max": -3}}},
+            "env_options of Pong: env option noop_max must be an integer >= 0, got -3",
+        ),
     ):
         path = tmp_path / "sweep.yaml"
         path.write_text(json.dumps(document))  # JSON is YAML

@@ -222,6 +222,7 @@ def run_record(args: argparse.Namespace) -> int:
 
 def run_sweep(args: argparse.Namespace) -> int:
     from noisy_agents.experiments import list_presets, load_sweep
+    from noisy_agents.experiments.spec import check_envs
 
     if args.list:
         for name, description in list_presets():
@@ -230,6 +231,7 @@ def run_sweep(args: argparse.Namespace) -> int:
     if args.preset is None:
         raise UserError("give a preset name or a sweep YAML file (see 'noisy-agents sweep --list')")
     sweep = load_sweep(args.preset)
+    check_envs(sweep)
     from noisy_agents.experiments.sweep import run_sweep as run
 
     out = Path(args.out) if args.out else Path("runs") / sweep.name

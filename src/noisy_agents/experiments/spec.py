@@ -29,7 +29,7 @@ from typing import Any
 import yaml
 
 from noisy_agents.config import TrainConfig
-from noisy_agents.envs import resolve_env_name
+from noisy_agents.envs import make_single_env, resolve_env_name
 from noisy_agents.errors import UserError
 from noisy_agents.experiments.aggregate import METRICS
 from noisy_agents.rewards import check_reward_options, reward_class
@@ -220,6 +220,23 @@ def parse_sweep(document: Any, source: str, default_name: str) -> Sweep:
     name = document.get("name", default_name)
     check_path_name(str(name), lambda message: fail("name", message))
     return Sweep(str(name), str(document.get("description", "")), metric, tuple(runs), source)
+
+
+def check_envs(sweep: Sweep) -> None:
+    """Build and close one env of each env and env options the sweep trains on, so that an
+    option out of range is one :class:`UserError` before Ray starts or a directory is made
+    (the file's own checks cannot see the envs' ranges)."""
+    checked = set()
+    for run in sweep.runs:
+        env, options = run.config.env, run.config.env_options
+        key = (env, json.dumps(options, sort_keys=True))
+        if key in checked:
+            continue
+        checked.add(key)
+        try:
+            make_single_env(env, **options).close()
+        except UserError as exc:
+            raise UserError(f"{sweep.source}: env_options of {env}: {exc}") from None
 
 
 def env_directory(env: str) -> str:
