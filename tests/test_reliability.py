@@ -253,16 +253,39 @@ def test_a_resumed_run_is_the_run_it_would_have_been(
     assert_same_run(straight, resumed)
 
 
-def test_envs_that_do_not_replay_resume_with_fresh_episodes(tmp_path):
-    """An env whose replay gives another observation (here: its record is tampered with) is
-    not trusted: the resume says so and starts fresh episodes."""
+def flip_first_action(state: dict) -> None:
+    history = state["envs"]["records"][1]["history"]
+    history[0] = 1 - history[0]
+
+
+@pytest.mark.parametrize(
+    ("tamper", "reason"),
+    [
+        (flip_first_action, r"env\(s\) 1 replayed to other observations"),
+        (
+            lambda state: state["envs"]["records"][0]["history"].append(999),
+            "the checkpoint.s env records are malformed",
+        ),
+        (
+            lambda state: state["envs"].update(records="all of them"),
+            "the checkpoint.s env records are malformed",
+        ),
+        (lambda state: state.pop("envs"), "the checkpoint predates replay records"),
+    ],
+    ids=["another-action", "no-such-action", "not-a-list", "older-checkpoint"],
+)
+def test_envs_that_cannot_replay_resume_with_fresh_episodes(tamper, reason, tmp_path):
+    """A replay that arrives elsewhere is not trusted, a malformed record is not played, and a
+    checkpoint from before replay records still resumes: each says why, then plays fresh
+    episodes."""
     config = tiny_config(tmp_path, method="ppo", steps=128, checkpoint_every=1)
     run = train(config)
     state = torch.load(run.checkpoints / "update_000001.pt", weights_only=True)
-    state["envs"]["records"][1]["history"][0] = 1 - state["envs"]["records"][1]["history"][0]
+    tamper(state)
     torch.save(state, run.latest_checkpoint)
-    with pytest.warns(UserWarning, match=r"resuming with fresh episodes \(env\(s\) 1 replayed"):
+    with pytest.warns(UserWarning, match=rf"resuming with fresh episodes \({reason}"):
         Trainer(config, RunDirectory.open(run.path), resume=True).train()
+    assert [int(row["update"]) for row in run.metrics_log().rows()] == [1, 2]
 
 
 @pytest.mark.slow

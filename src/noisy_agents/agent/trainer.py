@@ -32,6 +32,7 @@ from noisy_agents.envs import (
     make,
     make_single_env,
 )
+from noisy_agents.envs.replay import is_record
 from noisy_agents.errors import UserError
 from noisy_agents.rewards import EnvSpec, Transitions, make_reward, reward_class
 from noisy_agents.runs import RunDirectory
@@ -502,23 +503,29 @@ class Trainer:
     def _restore_envs(self, saved: dict[str, list[Any]] | None) -> None:
         """Replay the envs to where they stood at the checkpoint; where that is not possible,
         start fresh episodes (seeded by the update) and say why."""
-        records = saved["records"] if saved else []
-        if records and None not in records:
+        malformed = "the checkpoint's env records are malformed"
+        known = saved if isinstance(saved, dict) else {}
+        records, digests = known.get("records"), known.get("digests")
+        if saved is None:
+            reason = "the checkpoint predates replay records"
+        elif not (
+            isinstance(records, list)
+            and isinstance(digests, list)
+            and len(records) == len(digests) == self.config.num_envs
+        ):
+            reason = malformed
+        elif None in records:
+            reason = self.envs.metadata.get("not_replayable", "these envs keep no replay record")
+        elif not all(is_record(record, self.spec.num_actions) for record in records):
+            reason = malformed
+        else:
             self.envs.set_attr("replay_record", records)
             self._observe(self.envs.reset()[0])
-            digests = observation_digests(*self.next_observation)
-            differ = [
-                i
-                for i, pair in enumerate(zip(digests, saved["digests"], strict=True))
-                if pair[0] != pair[1]
-            ]
+            replayed = observation_digests(*self.next_observation)
+            differ = [i for i, digest in enumerate(digests) if digest != replayed[i]]
             if not differ:
                 return
             reason = f"env(s) {', '.join(map(str, differ))} replayed to other observations"
-        elif saved is None:
-            reason = "the checkpoint predates replay records"
-        else:
-            reason = self.envs.metadata.get("not_replayable", "these envs keep no replay record")
         warnings.warn(RESUMED_EPISODES.format(reason=reason), stacklevel=3)
         self.envs.reset(seed=env_seeds(self.config.seed, self.config.num_envs, self.update))
         self._observe(self.envs.reset()[0])

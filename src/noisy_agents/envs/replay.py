@@ -40,6 +40,19 @@ def segment_seed(seed: int, segment: int) -> int:
     return int(np.random.SeedSequence(seed, spawn_key=(segment,)).generate_state(1)[0])
 
 
+def is_record(record: Any, num_actions: int) -> bool:
+    """Whether ``record`` is a :attr:`ReplayableEpisodes.replay_record` of an env with
+    ``num_actions`` actions (a checkpoint's records are checked before any env replays them)."""
+    if not isinstance(record, dict) or set(record) != {"seed", "segment", "history"}:
+        return False
+    seed, segment, history = record["seed"], record["segment"], record["history"]
+    return (
+        all(isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in (seed, segment))
+        and isinstance(history, list)
+        and all(isinstance(item, int) and RESET <= item < num_actions for item in history)
+    )
+
+
 class ReplayableEpisodes(gym.Wrapper):
     """Keep what it takes to play this env's recent history again, and play it on request.
 
