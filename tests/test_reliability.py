@@ -35,7 +35,9 @@ BAD_TRAIN_INPUTS = [
     (["--learning-rate", "nan"], "--learning-rate must be a finite number"),
     (["--learning-rate", "inf"], "--learning-rate must be a finite number"),
     (["--learning-rate", "-1"], "--learning-rate must be in (0, 1]"),
-    (["--torch-threads", "-1"], "--torch-threads must be >= 0"),
+    (["--torch-threads", "-1"], "--torch-threads must be an integer in [0, "),
+    (["--torch-threads", "100000"], "--torch-threads must be an integer in [0, "),
+    (["--run-dir", ""], "--run-dir must name a directory, got ''"),
     (["--env-option", "noop_max=-1"], "noop_max must be an integer >= 0"),
     (["--env-option", "sticky_actions=1.5"], "sticky_actions must be in [0, 1]"),
     (["--env-option", "frame_skip=0"], "frame_skip must be a positive integer"),
@@ -93,6 +95,35 @@ def test_a_failed_start_is_started_afresh_by_the_same_command(tmp_path, capsys):
     assert [int(r["global_step"]) for r in rows] == [64]
     assert main(argv) == 2  # now it holds a run
     assert "already holds a run" in error_line(capsys)
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["evaluate", "{dir}", "--seed", "-1"], "a seed is an integer in [0, 2**32 - 1], got -1"),
+        (["record", "{dir}", "--out", "x.mp4", "--seed", str(2**32)], "a seed is an integer"),
+        (["sounds", "Pong", "--seed", "-1"], "a seed is an integer in [0, 2**32 - 1]"),
+        (["record", "{dir}", "--out", ""], "expected a file name, got ''"),
+        (["plot", "{dir}", "--out", "{dir}"], "is a directory; name a file in it"),
+        (["report", "{dir}", "--out", ""], "expected a file name, got ''"),
+        (["sounds", "Pong", "--out", ""], "expected a directory name, got ''"),
+        (["sweep", "smoke", "--out", "{dir}/file"], "is a file; name a directory"),
+        (["bench", "--torch-threads", "100000"], "--torch-threads must be an integer in [0, "),
+        (["resume", "{dir}/file"], "is a file, not a run directory"),
+    ],
+)
+def test_bad_input_to_other_commands_is_one_error_line(argv, message, tmp_path, capsys):
+    """Before: tracebacks from gymnasium or numpy (seeds), pathlib (an empty report name) or
+    thread creation (a huge thread count), or files written as '.png' or into '.'."""
+    (tmp_path / "file").write_text("not a run")
+    before = sorted(tmp_path.iterdir())
+    try:
+        code = main([part.replace("{dir}", str(tmp_path)) for part in argv])
+    except SystemExit as exit_:  # argparse's checks
+        code = exit_.code
+    assert code == 2
+    assert message in error_line(capsys)
+    assert sorted(tmp_path.iterdir()) == before
 
 
 def test_steps_that_are_not_whole_batches_are_announced(tmp_path, capsys):

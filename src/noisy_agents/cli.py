@@ -13,7 +13,14 @@ from pathlib import Path
 from typing import Any
 
 from noisy_agents import __version__
-from noisy_agents.config import POSITIVE_INTS, PRESETS, TrainConfig, preset
+from noisy_agents.config import (
+    MAX_SEED,
+    POSITIVE_INTS,
+    PRESETS,
+    TrainConfig,
+    check_torch_threads,
+    preset,
+)
 from noisy_agents.errors import UserError
 from noisy_agents.experiments.aggregate import run_summary
 
@@ -49,6 +56,34 @@ def positive_int(text: str) -> int:
     if value <= 0:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
     return value
+
+
+def seed_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer seed, got '{text}'") from None
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"a seed is an integer in [0, 2**32 - 1], got {value}")
+    return value
+
+
+def file_path(text: str) -> str:
+    """A file to write: a name, not empty and not an existing directory."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a file name, got ''")
+    if Path(text).is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a directory; name a file in it")
+    return text
+
+
+def directory_path(text: str) -> str:
+    """A directory to write into: not empty and not an existing file."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a directory name, got ''")
+    if Path(text).is_file():
+        raise argparse.ArgumentTypeError(f"{text} is a file; name a directory")
+    return text
 
 
 class ErrorLineParser(argparse.ArgumentParser):
@@ -173,6 +208,8 @@ def run_resume(args: argparse.Namespace) -> int:
     run = RunDirectory.open(args.run_dir)
     config = run.config()
     config.progress = not args.no_progress
+    if args.torch_threads is not None:
+        config.torch_threads = args.torch_threads
     trainer = Trainer(config, run, resume=True)
     if trainer.update >= config.num_updates:
         print(f"{run.path} already finished ({trainer.global_step} steps)")
@@ -260,8 +297,7 @@ def run_bench(args: argparse.Namespace) -> int:
     from noisy_agents.bench import WARMUP_UPDATES, run_benchmarks
     from noisy_agents.rewards import REWARDS
 
-    if args.torch_threads < 0:
-        raise UserError(f"--torch-threads must be >= 0, got {args.torch_threads}")
+    check_torch_threads(args.torch_threads)
     if args.updates <= WARMUP_UPDATES:
         raise UserError(
             f"--updates must be more than the {WARMUP_UPDATES} untimed warm-up updates, "
@@ -314,12 +350,15 @@ def build_parser() -> argparse.ArgumentParser:
     resume = commands.add_parser("resume", help="continue a killed run from its last checkpoint")
     resume.add_argument("run_dir")
     resume.add_argument("--no-progress", action="store_true")
+    resume.add_argument(
+        "--torch-threads", type=int, help="instead of the run's own (say, on a smaller machine)"
+    )
     resume.set_defaults(run=run_resume)
 
     evaluate = commands.add_parser("evaluate", help="play the saved policy, print JSON returns")
     evaluate.add_argument("run_dir")
     evaluate.add_argument("--episodes", type=positive_int, default=5)
-    evaluate.add_argument("--seed", type=int, default=12345)
+    evaluate.add_argument("--seed", type=seed_int, default=12345)
     evaluate.add_argument("--max-steps", type=positive_int, default=4500, help="per episode")
     evaluate.set_defaults(run=run_evaluate)
 
@@ -330,15 +369,17 @@ def build_parser() -> argparse.ArgumentParser:
     record = commands.add_parser("record", help="MP4 with sound of the saved policy playing")
     record.add_argument("run_dir", nargs="?", help="a run directory (omit with --scripted)")
     record.add_argument("--scripted", action="store_true", help="a scripted Billiard rollout")
-    record.add_argument("--out", required=True)
+    record.add_argument("--out", required=True, type=file_path, help="MP4 file")
     record.add_argument("--steps", type=positive_int, default=600)
-    record.add_argument("--seed", type=int, default=0)
+    record.add_argument("--seed", type=seed_int, default=0)
     record.set_defaults(run=run_record)
 
     sweep = commands.add_parser("sweep", help="run a preset or YAML sweep of runs on Ray")
     sweep.add_argument("preset", nargs="?", metavar="PRESET|FILE.yaml")
     sweep.add_argument("--list", action="store_true", help="list the shipped presets")
-    sweep.add_argument("--out", help="sweep directory (default runs/<sweep name>)")
+    sweep.add_argument(
+        "--out", type=directory_path, help="sweep directory (default runs/<sweep name>)"
+    )
     sweep.add_argument("--address", help="join a Ray cluster (default: start a local Ray)")
     sweep.add_argument("--max-parallel", type=positive_int, help="runs at a time")
     sweep.add_argument("--cpus-per-run", type=positive_int, default=1)
@@ -347,7 +388,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     plot = commands.add_parser("plot", help="learning curves of run directories (mean +- std)")
     plot.add_argument("run_dirs", nargs="+", metavar="DIR")
-    plot.add_argument("--out", required=True, help="PNG file")
+    plot.add_argument("--out", required=True, type=file_path, help="PNG file")
     plot.add_argument(
         "--kind", choices=("auto", "return", "intrinsic", "collisions"), default="auto"
     )
@@ -355,7 +396,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     report = commands.add_parser("report", help="markdown tables and plots of a sweep")
     report.add_argument("sweep_dir")
-    report.add_argument("--out", required=True, help="markdown file")
+    report.add_argument("--out", required=True, type=file_path, help="markdown file")
     report.add_argument("--metric", choices=("mean", "max"), help="default: the sweep's own")
     report.add_argument(
         "--finished", action="store_true", help="only runs a sweep marked finished (a record)"
@@ -373,7 +414,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--seconds", type=positive_int, default=5, help="per env benchmark")
     bench.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
     bench.add_argument("--torch-threads", type=int, default=0, help="0: one per core")
-    bench.add_argument("--out", help="also write the table (markdown) to this file")
+    bench.add_argument("--out", type=file_path, help="also write the table (markdown) to this file")
     bench.set_defaults(run=run_bench)
 
     sounds = commands.add_parser(
@@ -384,11 +425,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--steps", type=positive_int, default=4096, help="agent steps per env, over all envs"
     )
     sounds.add_argument("--num-envs", type=positive_int, default=8)
-    sounds.add_argument("--seed", type=int, default=0)
+    sounds.add_argument("--seed", type=seed_int, default=0)
     sounds.add_argument(
         "--policy", default="random", help="random (default), or a run directory to play"
     )
-    sounds.add_argument("--out", default="sounds", help="output directory (default sounds/)")
+    sounds.add_argument(
+        "--out", type=directory_path, default="sounds", help="output directory (default sounds/)"
+    )
     sounds.set_defaults(run=run_sounds)
     return parser
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -17,6 +18,8 @@ from noisy_agents.errors import UserError
 
 #: Config keys that may differ between a checkpoint and the run that resumes it: they change where
 #: and how fast a run trains, not what it learns.
+#: The largest seed every RNG takes (numpy's and ALE's are 32-bit).
+MAX_SEED = 2**32 - 1
 RUNTIME_KEYS = (
     "run_dir",
     "progress",
@@ -114,7 +117,7 @@ class TrainConfig:
                 raise UserError(
                     f"--{name.replace('_', '-')} must be a positive integer, got {value}"
                 )
-        if not isinstance(self.seed, int) or not 0 <= self.seed < 2**32:
+        if not isinstance(self.seed, int) or not 0 <= self.seed <= MAX_SEED:
             raise UserError(f"--seed must be an integer in [0, 2**32 - 1], got {self.seed}")
         for name, low, high, low_open in FLOAT_RANGES:
             value = getattr(self, name)
@@ -142,8 +145,9 @@ class TrainConfig:
             )
         if self.device not in ("auto", "cpu", "cuda"):
             raise UserError(f"--device must be auto, cpu or cuda, got '{self.device}'")
-        if self.torch_threads < 0:
-            raise UserError(f"--torch-threads must be >= 0, got {self.torch_threads}")
+        check_torch_threads(self.torch_threads)
+        if self.run_dir is not None and not str(self.run_dir).strip():
+            raise UserError("--run-dir must name a directory, got ''")
 
     def steps_note(self) -> str | None:
         """What runs when ``steps`` is not a whole number of batches (``None`` when it is)."""
@@ -243,3 +247,14 @@ def preset(name: str) -> dict[str, Any]:
     if name not in PRESETS:
         raise UserError(f"unknown preset '{name}'; known: {', '.join(PRESETS)}")
     return json.loads(json.dumps(PRESETS[name]))
+
+
+def check_torch_threads(threads: Any) -> None:
+    """Raise :class:`UserError` unless ``threads`` is 0 (one per core) or at most the machine's
+    cores (more only oversubscribe them, and a huge number fails to start its threads)."""
+    cores = os.cpu_count() or 1
+    if not isinstance(threads, int) or isinstance(threads, bool) or not 0 <= threads <= cores:
+        raise UserError(
+            f"--torch-threads must be an integer in [0, {cores}] (0: one per core; this machine "
+            f"has {cores}), got {threads}"
+        )

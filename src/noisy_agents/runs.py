@@ -178,6 +178,8 @@ class RunDirectory:
     def open(cls, path: str | Path) -> RunDirectory:
         """An existing run directory; raises :class:`UserError` if ``path`` holds no run."""
         run = cls(path)
+        if run.path.is_file():
+            raise UserError(f"{run.path} is a file, not a run directory")
         if not run.path.is_dir():
             raise UserError(f"run directory {run.path} does not exist")
         if not run.config_path.exists():
