@@ -248,6 +248,17 @@ def test_a_fresh_env_replays_the_record_of_another(monkeypatch):
     assert copy.get_wrapper_attr("replay_record") == original.get_wrapper_attr("replay_record")
 
 
+def test_a_segment_too_long_to_replay_is_not_recorded(monkeypatch):
+    monkeypatch.setattr(replay, "SEGMENT_STEPS", 8)
+    monkeypatch.setattr(replay, "MAX_RECORDED_STEPS", 12)
+    env = make_single_env("Frostbite", max_episode_steps=15)
+    env.reset(seed=3)
+    play(env, np.zeros(14))
+    assert env.get_wrapper_attr("replay_record") is None  # 14 steps of one segment: too long
+    play(env, np.zeros(2))  # the episode ends at step 15: a new segment starts
+    assert env.get_wrapper_attr("replay_record") == {"seed": 3, "segment": 1, "history": [0]}
+
+
 def test_a_sharded_env_gets_and_sets_attributes_in_every_shard():
     sharded = make("Frostbite", num_envs=3, seed=5, vectorization="shards", num_shards=2)
     records = sharded.get_attr("replay_record")

@@ -28,6 +28,9 @@ from typing_extensions import override
 
 #: Agent steps after which the next episode starts a new segment (with its own seed).
 SEGMENT_STEPS = 5_000
+#: A segment with more steps than this (an env whose episodes never end) stops being recorded:
+#: its replay would take too long, and its record would fill the checkpoints.
+MAX_RECORDED_STEPS = 20 * SEGMENT_STEPS
 #: A reset in a segment's history (actions are >= 0).
 RESET = -1
 
@@ -60,8 +63,9 @@ class ReplayableEpisodes(gym.Wrapper):
     how many segments it has started since, and the actions (``RESET`` for a reset) of the
     current segment. Assigning a record makes the next ``reset()`` replay it: that reset returns
     the observation and info that the recorded env returned last. Resets with ``options`` cannot
-    be replayed (the record is ``None`` until the next segment starts), nor can an env whose
-    ``metadata["not_replayable"]`` says why not (its record is always ``None``).
+    be replayed (the record is ``None`` until the next segment starts), nor can a segment longer
+    than :data:`MAX_RECORDED_STEPS`, nor an env whose ``metadata["not_replayable"]`` says why
+    not (its record is always ``None``).
     """
 
     def __init__(self, env: gym.Env) -> None:
@@ -107,6 +111,8 @@ class ReplayableEpisodes(gym.Wrapper):
     def step(self, action):
         if self._history is not None:
             self._history.append(int(action))
+            if self._steps >= MAX_RECORDED_STEPS:
+                self._history = None
         self._steps += 1
         return self.env.step(action)
 
