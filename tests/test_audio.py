@@ -158,6 +158,20 @@ def test_shape_dtype_and_batch_consistency(kind: str, rate: int, n: int) -> None
     np.testing.assert_allclose(batched, from_torch, rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.parametrize("kind", ["textures", "spectrum"])
+def test_features_of_a_tensor_stay_on_its_device_and_can_be_trained_on(kind: str) -> None:
+    """``features`` is what the reward modules call with clips on the run's device; its result
+    feeds networks that learn, so it must not be an inference-mode tensor."""
+    features = make_sound_features(kind, 16_000)
+    clips = torch.from_numpy(np.stack(list(_synthetic_sounds(16_000, 1024).values())))
+    on_device = features.features(clips)
+    assert on_device.device == clips.device and on_device.dtype == torch.float32
+    np.testing.assert_array_equal(on_device.numpy(), features(clips.numpy()))
+    layer = torch.nn.Linear(features.dim, 1)
+    layer(on_device).sum().backward()
+    assert layer.weight.grad is not None
+
+
 def test_dim_depends_on_options_not_rate_or_length() -> None:
     dims = {SoundTextures(rate).dim for rate, _ in RATES}
     assert dims == {477}

@@ -82,12 +82,20 @@ class LogSpectrum:
 
     def __call__(self, clips: ArrayLike) -> np.ndarray:
         """Log-spectrum features ``(batch, dim)`` of float clips ``(batch, n_samples)``."""
-        batch = as_clip_batch(clips)
-        window, pooling = _pooling(self.sample_rate, batch.shape[1], self.edges_hz)
-        with torch.inference_mode():
+        return self.features(as_clip_batch(clips)).numpy()
+
+    def features(self, clips: torch.Tensor) -> torch.Tensor:
+        """Log-spectrum features ``(batch, dim)``, float32, of a tensor of clips, computed on
+        its device."""
+        batch = as_clip_batch(clips, clips.device)
+        window, pooling = (
+            part.to(batch.device)
+            for part in _pooling(self.sample_rate, batch.shape[1], self.edges_hz)
+        )
+        with torch.no_grad():
             # Without its mean: ALE's unipolar output has a large DC offset whose window leakage
             # would otherwise fill the lowest bands.
             centred = batch - batch.mean(dim=1, keepdim=True)
             spectrum = torch.fft.rfft(centred * window, dim=1)
             band_power = (spectrum.real**2 + spectrum.imag**2) @ pooling
-            return torch.log10(band_power + 10.0 ** (self.floor_db / 10.0)).numpy()
+            return torch.log10(band_power + 10.0 ** (self.floor_db / 10.0))

@@ -59,6 +59,7 @@ TOOLBOX_CORR_OFFSETS: tuple[int, ...] = (1, 2, 3, 5, 8, 11, 16, 21)
 # without it, skew and kurtosis of a steady tone are ratios of rounding errors.
 _RELATIVE_STD_FLOOR = 0.01
 _TINY = 1e-20
+_CPU = torch.device("cpu")
 
 
 @dataclass(frozen=True)
@@ -69,6 +70,11 @@ class _EnvelopeGroup:
     bins: torch.Tensor  # (c, size) rfft bins, shifted to baseband; n_bins points at a zero bin
     weights: torch.Tensor  # (c, size) filter x analytic factor x ifft rescaling
     size: int
+
+    def to(self, device: torch.device) -> _EnvelopeGroup:
+        return _EnvelopeGroup(
+            self.channels.to(device), self.bins.to(device), self.weights.to(device), self.size
+        )
 
 
 @dataclass(frozen=True)
@@ -82,6 +88,17 @@ class _Plan:
     n_env: int
     time_weights: torch.Tensor  # (n_env,) summing to one: weights of the envelope statistics
     mod_weights: torch.Tensor  # (n_mod, n_env // 2 + 1) squared modulation filters
+
+    def to(self, device: torch.device) -> _Plan:
+        return _Plan(
+            tuple(group.to(device) for group in self.groups),
+            self.unsort.to(device),
+            self.taper.to(device),
+            self.power_weights.to(device),
+            self.n_env,
+            self.time_weights.to(device),
+            self.mod_weights.to(device),
+        )
 
 
 def _modulation_centres(low_hz: float, high_hz: float, bands_per_octave: float) -> np.ndarray:
@@ -247,6 +264,7 @@ class SoundTextures:
         for name in self.stats:
             cols = [i for i, n in enumerate(self.feature_names) if n.startswith(name + "[")]
             self.slices[name] = slice(cols[0], cols[-1] + 1)
+        self._device_plans: dict[tuple[int, torch.device], _Plan] = {}
 
     def _names(self) -> list[str]:
         names: list[str] = []
@@ -265,7 +283,14 @@ class SoundTextures:
                 names += [f"{stat}[{k}]" for k in channels]
         return names
 
-    def _plan(self, n_samples: int) -> _Plan:
+    def _plan(self, n_samples: int, device: torch.device = _CPU) -> _Plan:
+        """The plan of clips of ``n_samples``, its tensors on ``device``."""
+        key = (n_samples, device)
+        if key not in self._device_plans:
+            self._device_plans[key] = self._cpu_plan(n_samples).to(device)
+        return self._device_plans[key]
+
+    def _cpu_plan(self, n_samples: int) -> _Plan:
         return _plan(
             self.sample_rate,
             n_samples,
@@ -280,9 +305,14 @@ class SoundTextures:
 
     def __call__(self, clips: ArrayLike) -> np.ndarray:
         """Texture statistics ``(batch, dim)`` of float clips ``(batch, n_samples)``."""
-        batch = as_clip_batch(clips)
-        with torch.inference_mode():
-            return self._features(batch).numpy()
+        return self.features(as_clip_batch(clips)).numpy()
+
+    def features(self, clips: torch.Tensor) -> torch.Tensor:
+        """Texture statistics ``(batch, dim)``, float32, of a tensor of clips, computed on its
+        device (a GPU's, when the clips are there)."""
+        batch = as_clip_batch(clips, clips.device)
+        with torch.no_grad():
+            return self._features(batch)
 
     def envelopes(self, clips: ArrayLike) -> np.ndarray:
         """Compressed cochlear envelopes ``(batch, n_channels, n_env)`` at about
@@ -294,7 +324,7 @@ class SoundTextures:
 
     def _envelopes(self, batch: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Subband mean squares ``(batch, channels)`` and envelopes ``(batch, channels, n_env)``."""
-        plan = self._plan(batch.shape[1])
+        plan = self._plan(batch.shape[1], batch.device)
         n_clips = batch.shape[0]
         # DC is inaudible, and ALE's output is unipolar: its large offset, faded by the taper,
         # would turn into a low-frequency bump, so it goes before the fade.
@@ -313,7 +343,7 @@ class SoundTextures:
 
     def _features(self, batch: torch.Tensor) -> torch.Tensor:
         n_clips = batch.shape[0]
-        plan = self._plan(batch.shape[1])
+        plan = self._plan(batch.shape[1], batch.device)
         power, env = self._envelopes(batch)
         level_db = 10.0 * torch.log10(2.0 * power + _TINY)
         gate = ((level_db - self.gate_db) / self.gate_width_db + 1.0).clamp(0.0, 1.0)
@@ -343,7 +373,7 @@ class SoundTextures:
             elif stat == "env_kurtosis":
                 out.append(gate * ((dev2 * dev2) @ weights) / reg_var.pow(2))
             elif stat == "env_corr":
-                a, b = self._pair_a, self._pair_b
+                a, b = self._pair_a.to(batch.device), self._pair_b.to(batch.device)
                 cov = (dev[:, a] * dev[:, b]) @ weights
                 out.append(cov * (gate[:, a] * gate[:, b] / (reg_var[:, a] * reg_var[:, b])).sqrt())
             else:
