@@ -179,7 +179,16 @@ def test_fixed_features_reuse_the_next_rows_encoding(name: str) -> None:
     torch.testing.assert_close(next_features, expected, rtol=1e-5, atol=1e-5)
 
 
-class StraightforwardRND(REWARDS["rnd"]):
+class PlainAdam:
+    """torch's default Adam, as the reference codes step (the modules use the fused kernel)."""
+
+    def _setup(self, networks, fixed=()):
+        super()._setup(networks, fixed)
+        trainable = self.optimizer.param_groups[0]["params"]
+        self.optimizer = torch.optim.Adam(trainable, lr=self.options.learning_rate)
+
+
+class StraightforwardRND(PlainAdam, REWARDS["rnd"]):
     """RND running its target on every minibatch, as written before the cache."""
 
     def _losses(self, batch, rows):
@@ -189,7 +198,7 @@ class StraightforwardRND(REWARDS["rnd"]):
         return {"predictor_loss": errors.mean()}
 
 
-class StraightforwardRF(REWARDS["rf"]):
+class StraightforwardRF(PlainAdam, REWARDS["rf"]):
     """RF encoding every next observation, as written before the reuse of the next row's."""
 
     def _fixed_features(self, batch):
@@ -202,7 +211,7 @@ class StraightforwardRF(REWARDS["rf"]):
         return batch.derived[key]
 
 
-class StraightforwardICM(REWARDS["icm"]):
+class StraightforwardICM(PlainAdam, REWARDS["icm"]):
     """ICM encoding s_t and s_{t+1} of every row, as written before the reuse (on the same
     env-contiguous minibatches)."""
 
@@ -211,13 +220,23 @@ class StraightforwardICM(REWARDS["icm"]):
         return self._features(frames).chunk(2)
 
 
+class StraightforwardDisagreement(PlainAdam, REWARDS["disagreement"]):
+    """Disagreement stepping torch's default Adam."""
+
+
 @pytest.mark.parametrize(
     ("name", "reference"),
-    [("rnd", StraightforwardRND), ("rf", StraightforwardRF), ("icm", StraightforwardICM)],
+    [
+        ("rnd", StraightforwardRND),
+        ("rf", StraightforwardRF),
+        ("icm", StraightforwardICM),
+        ("disagreement", StraightforwardDisagreement),
+    ],
 )
 def test_optimised_modules_train_as_the_straightforward_ones(name, reference):
-    """Same rewards, and after an update the same weights up to float32 rounding (a small
-    fraction of how far the update moved them), on a real batch with episode ends."""
+    """Same rewards, and after an update the same weights, up to float32 rounding, on a real
+    batch with episode ends. The tolerances hold whatever kernels the CPU picks (AVX2, AVX-512):
+    rewards to 1e-5 of their value, weights to 1e-6, a thousandth of one Adam step here."""
     batch, spec = record("Frostbite", 24, num_envs=3, max_episode_steps=10)
     modules = [small(name, 0, spec), reference(spec, CPU, 0, **SMALL, feature_dim=32)]
     before = [p.detach().clone() for p in modules[0].networks.parameters()]
@@ -226,11 +245,12 @@ def test_optimised_modules_train_as_the_straightforward_ones(name, reference):
         module.update(batch)
     fresh = [Transitions(*(getattr(batch, f) for f in FIELDS)) for _ in modules]
     rewards = [module.compute(b) for module, b in zip(modules, fresh, strict=True)]
-    torch.testing.assert_close(rewards[0], rewards[1], rtol=1e-4, atol=1e-7)
+    torch.testing.assert_close(rewards[0], rewards[1], rtol=1e-5, atol=1e-7)
     pairs = list(zip(*(m.networks.parameters() for m in modules), strict=True))
+    for p, q in pairs:
+        torch.testing.assert_close(p, q, rtol=1e-5, atol=1e-6)
     moved = max((p - b).abs().max().item() for (p, _), b in zip(pairs, before, strict=True))
-    differ = max((p - q).abs().max().item() for p, q in pairs)
-    assert moved > 1e-4 and differ < 0.05 * moved
+    assert moved > 1e-4
 
 
 FIELDS = (
@@ -241,3 +261,22 @@ FIELDS = (
     "num_envs",
     "observation_sounds",
 )
+
+
+def test_checkpoints_of_the_unfused_optimiser_load_fused() -> None:
+    """A checkpoint from before the fused Adam goes on training with the fused kernel, as the
+    module that wrote it would have."""
+    batch, spec = record("Frostbite", 24, num_envs=3, max_episode_steps=10)
+    old = StraightforwardRF(spec, CPU, 0, **SMALL, feature_dim=32)
+    old.update(batch)  # warm-up
+    old.update(batch)
+    buffer = io.BytesIO()
+    torch.save(old.state_dict(), buffer)
+    buffer.seek(0)
+    restored = small("rf", 1, spec)
+    restored.load_state_dict(torch.load(buffer, weights_only=True))
+    assert all(group["fused"] for group in restored.optimizer.param_groups)
+    metrics = [module.update(batch) for module in (restored, old)]
+    assert metrics[0].keys() == metrics[1].keys()
+    for key, value in metrics[0].items():
+        assert value == pytest.approx(metrics[1][key], rel=1e-5)
