@@ -2,15 +2,16 @@
 
     python benchmarks/fault_injection.py --trials 10
 
-Each trial starts ``noisy-agents train`` (Pong, plain PPO, 2 envs in 2 shards so an env worker
-process exists, 16 updates of 64 steps, a periodic checkpoint every update), kills it with
-SIGKILL after a random delay (so kills land during rollouts, PPO updates and checkpoint writes),
-checks that no process of the killed run is left, then runs ``noisy-agents resume`` until the run
-finishes (killing resumes too, on some trials). At the end it checks that ``metrics.csv`` holds
-every update exactly once, ``episodes.csv`` no step beyond the last update, the checkpoint loads,
-and TensorBoard's scalars hold each step once, and compares the run with one that nobody killed:
-the same weights, the same ``metrics.csv`` (timings aside) and the same ``episodes.csv`` mean
-that every resume was exact. It prints one line per trial and a summary.
+Each trial starts ``noisy-agents train`` (Pong cut to 60-step episodes, plain PPO, 2 envs in 2
+shards so an env worker process exists, 16 updates of 64 steps, a periodic checkpoint every
+update), kills it with SIGKILL after a random delay (so kills land during rollouts, PPO updates
+and checkpoint writes), checks that no process of the killed run is left, then runs
+``noisy-agents resume`` until the run finishes (killing resumes too, on some trials). At the end
+it checks that ``metrics.csv`` holds every update exactly once, ``episodes.csv`` no step beyond
+the last update, the checkpoint loads, and TensorBoard's scalars hold each step once, and
+compares the run with one that nobody killed: the same weights, the same ``metrics.csv``
+(timings aside) and the same ``episodes.csv`` mean that every resume was exact. It prints one
+line per trial and a summary.
 """
 
 from __future__ import annotations
@@ -132,6 +133,8 @@ def main() -> int:
                 "train",
                 "--env",
                 "Pong",
+                "--env-option",
+                "max_episode_steps=60",  # episodes end before, at and after the kills
                 "--method",
                 "ppo",
                 "--steps",
