@@ -299,7 +299,7 @@ class AuditoryEventPrediction(IntrinsicReward):
     def __init__(self, spec: EnvSpec, device: torch.device, seed: int = 0, **options: Any) -> None:
         super().__init__(spec, device, seed, **options)
         o = self.options
-        self.sound_features = BatchSoundFeatures(spec, o.features)
+        self.sound_features = BatchSoundFeatures(spec, o.features, device=device)
         self.clusters = OnlineSoundClusters(
             self.sound_features.feature_names,
             o.novelty_threshold,

@@ -18,11 +18,17 @@ class BatchSoundFeatures:
     in ``batch.derived``.
 
     ``compute`` and ``update`` of one module see the same batch, so the features are computed
-    once per rollout.
+    once per rollout, on ``device`` (a run's GPU, say), and handed back on the CPU, where the
+    batch's clips and the modules' statistics are.
     """
 
     def __init__(
-        self, spec: EnvSpec, kind: str = "textures", clips: str = "sounds", **options: Any
+        self,
+        spec: EnvSpec,
+        kind: str = "textures",
+        clips: str = "sounds",
+        device: torch.device | None = None,
+        **options: Any,
     ) -> None:
         from noisy_agents.audio import make_sound_features
 
@@ -32,11 +38,12 @@ class BatchSoundFeatures:
         self.dim: int = self.extractor.dim
         self.feature_names: list[str] = list(self.extractor.feature_names)
         self.clips = clips
+        self.device = torch.device("cpu") if device is None else device
         self._key = f"sound_features/{clips}/{kind}/{sorted(options.items())}"
 
     def __call__(self, batch: Transitions) -> torch.Tensor:
         """Float32 ``(N, dim)`` features of each transition's clip."""
         if self._key not in batch.derived:
-            features = self.extractor(getattr(batch, self.clips).numpy())
-            batch.derived[self._key] = torch.from_numpy(features)
+            clips = getattr(batch, self.clips).to(self.device, non_blocking=True)
+            batch.derived[self._key] = self.extractor.features(clips).cpu()
         return batch.derived[self._key]
