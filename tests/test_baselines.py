@@ -179,6 +179,28 @@ def test_fixed_features_reuse_the_next_rows_encoding(name: str) -> None:
     torch.testing.assert_close(next_features, expected, rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.parametrize("name", ["icm", "rf"])
+def test_frames_normalised_in_one_pass_as_written_out(name: str) -> None:
+    """The encoder's input is bit for bit ``(frames.float() - mean) / std``, channels-last."""
+    batch, spec = record("Frostbite", 24, num_envs=3, max_episode_steps=10)
+    module = small(name, 0, spec)
+    module.update(batch)  # the warm-up fits the frame statistics
+    stats = module.statistics["observations"]
+    expected = (batch.observations.float() - stats.mean.float()) / stats.var.sqrt().mean().float()
+    normalised = module._normalised(batch.observations)
+    assert torch.equal(normalised, expected)
+    assert normalised.is_contiguous(memory_format=torch.channels_last)
+
+
+def test_distinct_frames_hold_every_next_observation() -> None:
+    batch, _ = record("Frostbite", 24, num_envs=3, max_episode_steps=10)
+    frames, next_index = batch.distinct_frames()
+    ends = int((~batch.next_is_following()).sum())
+    assert 3 <= ends < len(batch) and len(frames) == len(batch) + ends
+    assert torch.equal(frames[: len(batch)], batch.observations)
+    assert torch.equal(frames[next_index], batch.next_observations)
+
+
 class PlainAdam:
     """torch's default Adam, as the reference codes step (the modules use the fused kernel)."""
 

@@ -31,7 +31,8 @@ def conv_input(images: torch.Tensor) -> torch.Tensor:
 
 class FloatFrames:
     """uint8 frames ``(N, C, H, W)`` converted once to :func:`conv_input`'s form, for models that
-    read them many times (a reward pass, then minibatch epochs of several models).
+    read them many times (a reward pass, then minibatch epochs of several models). Float frames
+    (say, already normalised ones) keep their values; only their memory becomes channels-last.
 
     Rows are gathered from an ``(N, H, W, C)`` view, whose rows are contiguous, so a minibatch
     comes out channels-last with no second copy (``benchmarks/bench_update.py``: 3.1 ms per 256

@@ -110,6 +110,21 @@ class Transitions:
             self.derived[key] = following
         return self.derived[key]
 
+    def distinct_frames(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Every distinct frame of the batch once, and where each row's ``s_{t+1}`` is among them.
+
+        ``frames``: ``observations``, then the ``next_observations`` that are not the same env's
+        next row (a rollout's last step, episode ends), uint8 ``(N + extra, 4, 84, 84)``.
+        ``next_index[i]``: the row of ``frames`` equal to ``next_observations[i]``, int64
+        ``(N,)``. Not cached: the modules keep what they make of the frames instead (a copy of
+        the frames themselves would only hold memory).
+        """
+        following = self.next_is_following()
+        ends = ~following
+        next_index = torch.arange(len(self)) + self.num_envs
+        next_index[ends] = len(self) + torch.arange(int(ends.sum()))
+        return torch.cat([self.observations, self.next_observations[ends]]), next_index
+
 
 class IntrinsicReward(ABC):
     """Base class of intrinsic rewards; subclasses are registered under their CLI name.

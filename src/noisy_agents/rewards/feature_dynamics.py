@@ -18,7 +18,7 @@ from torch.nn import functional as F
 from typing_extensions import override
 
 from noisy_agents.errors import UserError
-from noisy_agents.nn import ConvEncoder, RunningMeanStd, TFLeakyReLU, glorot_init_
+from noisy_agents.nn import ConvEncoder, FloatFrames, RunningMeanStd, TFLeakyReLU, glorot_init_
 from noisy_agents.rewards.base import EnvSpec, Transitions
 from noisy_agents.rewards.options import option
 from noisy_agents.rewards.prediction import REWARD_CHUNK, PredictionOptions, PredictionReward
@@ -132,10 +132,21 @@ class FeatureDynamicsReward(PredictionReward):
         if warmup:
             self.statistics["observations"].update(batch.observations)
 
-    def _features(self, observations: torch.Tensor) -> torch.Tensor:
+    def _normalised(self, frames: torch.Tensor) -> torch.Tensor:
+        """Frames as the encoder reads them: minus the per-pixel mean, over one scalar std (the
+        mean of the per-pixel ones), float32 in channels-last memory on the device.
+
+        The values of ``(frames.float() - mean) / std``, made by one converting copy and two
+        in-place passes instead of two temporaries and then the encoder's channels-last copy.
+        """
         stats = self.statistics["observations"]
         std = stats.var.sqrt().mean().float()
-        return self.networks["encoder"]((observations.float() - stats.mean.float()) / std)
+        converted = frames.to(self.device, torch.float32, memory_format=torch.channels_last)
+        return converted.sub_(stats.mean.float()).div_(std)
+
+    def _features(self, frames: torch.Tensor) -> torch.Tensor:
+        """The encoder's features of raw frames."""
+        return self.networks["encoder"](self._normalised(frames))
 
     def _encode(
         self, batch: Transitions, rows: torch.Tensor
@@ -158,50 +169,45 @@ class FeatureDynamicsReward(PredictionReward):
         Where ``s_{t+1}`` is the ``s_t`` of another row of the minibatch (the same env's next
         step: with :meth:`Transitions.env_minibatches`, all but an env's last step and episode
         ends), its features are that row's: about one frame encoded per row instead of two.
+        The frames come normalised from :meth:`_frame_pool`.
         """
-        n, shift = len(rows), batch.num_envs
-        position = torch.full((len(batch),), -1, dtype=torch.long)
+        pool, next_index = self._frame_pool(batch)
+        n = len(rows)
+        position = torch.full((len(pool),), -1, dtype=torch.long)
         position[rows] = torch.arange(n)
-        following = rows + shift
-        partner = torch.full((n,), -1, dtype=torch.long)
-        inside = following < len(batch)
-        partner[inside] = position[following[inside]]
-        reuse = (partner >= 0) & batch.next_is_following()[rows]
-        extra = rows[~reuse]
-        frames = torch.cat(
-            [
-                self._to_device(batch.observations, rows),
-                self._to_device(batch.next_observations, extra),
-            ]
-        )
-        encoded = self._features(frames)
-        features = encoded[:n]
+        partner = position[next_index[rows]]
+        reuse = partner >= 0
+        extra = next_index[rows[~reuse]]
+        encoded = self.networks["encoder"](pool.rows(torch.cat([rows, extra])))
         order = torch.empty(n, dtype=torch.long)
         order[reuse] = partner[reuse]
         order[~reuse] = n + torch.arange(len(extra))
-        return features, encoded.index_select(0, order.to(encoded.device))
+        return encoded[:n], encoded.index_select(0, order.to(encoded.device))
+
+    def _frame_pool(self, batch: Transitions) -> tuple[FloatFrames, torch.Tensor]:
+        """The batch's :meth:`~Transitions.distinct_frames`, normalised once for ``compute``
+        and every minibatch of ``update`` (the statistics are frozen after the warm-up; each
+        pass normalising its own copy cost a fifth of ICM's update), and ``next_index``."""
+        key = f"{self._cache_key}/frames"
+        if key not in batch.derived:
+            frames, next_index = batch.distinct_frames()
+            batch.derived[key] = (FloatFrames(self._normalised(frames)), next_index)
+        return batch.derived[key]
 
     def _fixed_features(self, batch: Transitions) -> tuple[torch.Tensor, torch.Tensor]:
         """Random features of the whole batch, computed once: ``compute`` and every epoch of
         ``update`` see the same frozen encoder and statistics, and encoding dominates the cost.
 
-        ``next_observations[i]`` is ``observations[i + num_envs]`` (the same env's next row)
-        except at a rollout's last step and where an episode ended: only those are encoded
-        again, about one frame in 128 instead of every one.
+        Each distinct frame is encoded once (:meth:`Transitions.distinct_frames`):
+        ``next_observations[i]`` is ``observations[i + num_envs]`` but at a rollout's last step
+        and where an episode ended, so about 1 frame in 128 is encoded beside the observations.
         """
         if self._cache_key not in batch.derived:
+            frames, next_index = batch.distinct_frames()
             with torch.no_grad():
-                features = self._encode_frames(batch.observations)
-                shift = batch.num_envs
-                reused = batch.next_is_following()
-                next_features = torch.empty_like(features)
-                on_device = reused.to(features.device)
-                next_features[on_device] = features[shift:][on_device[:-shift]]
-                if not reused.all():
-                    next_features[~on_device] = self._encode_frames(
-                        batch.next_observations[~reused]
-                    )
-                batch.derived[self._cache_key] = (features, next_features)
+                encoded = self._encode_frames(frames)
+            next_features = encoded.index_select(0, next_index.to(encoded.device))
+            batch.derived[self._cache_key] = (encoded[: len(batch)], next_features)
         return batch.derived[self._cache_key]
 
     def _encode_frames(self, frames: torch.Tensor) -> torch.Tensor:
