@@ -243,7 +243,12 @@ class StraightforwardICM(PlainAdam, REWARDS["icm"]):
 
 
 class StraightforwardDisagreement(PlainAdam, REWARDS["disagreement"]):
-    """Disagreement stepping torch's default Adam."""
+    """Disagreement rewarding with torch's variance across the ensemble."""
+
+    def _rewards(self, batch, rows):
+        inputs, _, _ = self._encode(batch, rows)
+        predictions = self._predictions(inputs, self._to_device(batch.actions, rows))
+        return predictions.var(0, unbiased=False).mean(-1)
 
 
 @pytest.mark.parametrize(
