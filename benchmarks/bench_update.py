@@ -6,7 +6,9 @@ Prints, for one 256-frame minibatch of the Nature-CNN policy: forward+backward+A
 in contiguous (NCHW) float memory and in channels-last memory; three ways to make a minibatch's
 input from the rollout's uint8 frames (fancy indexing, ``index_select``, and gathering from
 frames converted once per update by ``FloatFrames``, as the trainer does); then one whole
-``ppo_update`` of a 1,024-step rollout (4 epochs x 4 minibatches) with the trainer's fused Adam.
+``ppo_update`` of a 1,024-step rollout (4 epochs x 4 minibatches) with the trainer's fused Adam,
+and how near the CPU's float32 ceiling that is: the minibatch's FLOPs (torch's
+``FlopCounterMode``) over its time, next to a 2048x2048 matrix product's rate.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import time
 from collections.abc import Callable
 
 import torch
+from torch.utils.flop_counter import FlopCounterMode
 
 from noisy_agents.agent.networks import ActorCritic
 from noisy_agents.agent.ppo import PPOSettings, ppo_update
@@ -97,7 +100,23 @@ def main() -> None:
         )
 
     repeats = max(1, args.repeats // 4)
-    print(f"ppo_update of {BATCH} steps (16 minibatches): {milliseconds(update, repeats):.0f} ms")
+    update_ms = milliseconds(update, repeats)
+    print(f"ppo_update of {BATCH} steps (16 minibatches): {update_ms:.0f} ms")
+
+    counter = FlopCounterMode(display=False)
+    with counter:
+        train_step(channels_last)
+    minibatch_gflop = counter.get_total_flops() / 1e9
+    square = torch.randn(2048, 2048)
+    sgemm_rate = 2 * 2048**3 / 1e9 / (milliseconds(lambda: square @ square, args.repeats) / 1e3)
+    minibatch_rate = minibatch_gflop / (milliseconds(lambda: train_step(channels_last), 3) / 1e3)
+    update_rate = 16 * minibatch_gflop / (update_ms / 1e3)
+    print(
+        f"float32 ceiling: 2048x2048 matmul {sgemm_rate:.0f} GFLOP/s; one minibatch is "
+        f"{minibatch_gflop:.1f} GFLOP, trained at {minibatch_rate:.0f} GFLOP/s "
+        f"({minibatch_rate / sgemm_rate:.0%}); the whole update at {update_rate:.0f} GFLOP/s "
+        f"({update_rate / sgemm_rate:.0%})"
+    )
 
 
 if __name__ == "__main__":

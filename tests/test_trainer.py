@@ -397,7 +397,7 @@ def test_bad_flag_values_exit_2(argv, capsys):
     [
         (["bench", "--methods", "ppo", "curiosity"], "unknown method(s) curiosity"),
         (["bench", "--updates", "2"], "--updates must be more than the 2 untimed"),
-        (["bench", "--torch-threads", "-1"], "--torch-threads must be >= 0"),
+        (["bench", "--torch-threads", "-1"], "--torch-threads must be an integer in [0, "),
     ],
 )
 def test_bad_bench_arguments_exit_2_before_measuring(argv, message, capsys):
