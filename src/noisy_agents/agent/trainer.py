@@ -25,6 +25,7 @@ from noisy_agents.agent.networks import ActorCritic
 from noisy_agents.agent.normalization import IntrinsicRewardNormalizer
 from noisy_agents.agent.ppo import PPOSettings, ValueStream, gae, ppo_update
 from noisy_agents.agent.rollout import Rollout
+from noisy_agents.allocator import keep_freed_memory
 from noisy_agents.config import TrainConfig
 from noisy_agents.envs import (
     available_cores,
@@ -116,6 +117,7 @@ class Trainer:
         self.device = select_device(config.device)
         cores = config.torch_threads or available_cores()
         torch.set_num_threads(cores)
+        keep_freed_memory()
         if config.vectorization == "shards" and cores > 1 and not PASSIVE_OPENMP:
             warnings.warn(
                 "torch was imported before noisy_agents, so its OpenMP threads spin-wait and "
