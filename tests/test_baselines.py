@@ -243,7 +243,17 @@ class StraightforwardICM(PlainAdam, REWARDS["icm"]):
 
 
 class StraightforwardDisagreement(PlainAdam, REWARDS["disagreement"]):
-    """Disagreement rewarding with torch's variance across the ensemble."""
+    """Disagreement rewarding with torch's variance across the ensemble, and training each model
+    on every row with the dropped rows' losses masked to zero, as the reference."""
+
+    def _losses(self, batch, rows):
+        inputs, _, next_features = self._encode(batch, rows)
+        predictions = self._predictions(inputs, self._to_device(batch.actions, rows))
+        losses = []
+        for errors in self._errors(predictions, next_features):
+            mask = (torch.rand(len(errors), generator=self.generator) < 0.8).to(errors)
+            losses.append((mask * errors).sum() / mask.sum().clamp(min=1.0))
+        return {"forward_loss": torch.stack(losses).sum()}
 
     def _rewards(self, batch, rows):
         inputs, _, _ = self._encode(batch, rows)

@@ -12,7 +12,7 @@ from noisy_agents.errors import UserError
 from noisy_agents.rewards.base import Transitions
 from noisy_agents.rewards.feature_dynamics import FeatureDynamicsReward, FeatureOptions
 from noisy_agents.rewards.options import option
-from noisy_agents.rewards.prediction import masked_mean
+from noisy_agents.rewards.prediction import kept_rows, mean_or_zero
 from noisy_agents.rewards.registry import register
 
 
@@ -61,12 +61,17 @@ class Disagreement(FeatureDynamicsReward):
 
     def _losses(self, batch: Transitions, rows: torch.Tensor) -> dict[str, torch.Tensor]:
         inputs, _, next_features = self._encode(batch, rows)
-        predictions = self._predictions(inputs, self._to_device(batch.actions, rows))
-        errors = self._errors(predictions, next_features)
+        actions = self._to_device(batch.actions, rows)
+        every_row = torch.arange(len(rows))
+        losses = []
+        for model in self.networks["dynamics"]:
+            kept = kept_rows(every_row, self.options.bootstrap_keep, self.generator)
+            kept = kept.to(inputs.device)
+            prediction = model(inputs.index_select(0, kept), actions.index_select(0, kept))
+            target = next_features.index_select(0, kept)
+            losses.append(mean_or_zero(self._errors(prediction[None], target)[0]))
         # Summed, not averaged, over the ensemble, as the reference: each model's gradient is
         # then that of its own loss.
-        keep = self.options.bootstrap_keep
-        losses = [masked_mean(e, keep, self.generator) for e in errors]
         return {"forward_loss": torch.stack(losses).sum()}
 
 

@@ -34,13 +34,19 @@ REWARD_CHUNK = 512
 CLIP = 5.0
 
 
-def masked_mean(losses: torch.Tensor, keep: float, generator: torch.Generator) -> torch.Tensor:
-    """Mean of ``losses`` over a Bernoulli(``keep``) subset of rows (all rows when keep >= 1):
-    the reference codes' way to train a model on part of each minibatch (RND, Disagreement)."""
+def kept_rows(rows: torch.Tensor, keep: float, generator: torch.Generator) -> torch.Tensor:
+    """A Bernoulli(``keep``) subset of ``rows`` (all of them, drawing nothing, when keep >= 1):
+    the reference codes train a model on part of each minibatch (RND, Disagreement) by zeroing
+    the other rows' losses; here those rows are not computed at all, which gives the same
+    gradients."""
     if keep >= 1.0:
-        return losses.mean()
-    mask = (torch.rand(losses.shape[0], generator=generator) < keep).to(losses)
-    return (mask * losses).sum() / mask.sum().clamp(min=1.0)
+        return rows
+    return rows[torch.rand(len(rows), generator=generator) < keep]
+
+
+def mean_or_zero(losses: torch.Tensor) -> torch.Tensor:
+    """The mean of ``losses``, 0 (with no gradient to give) when no row was kept."""
+    return losses.mean() if len(losses) else losses.sum()
 
 
 @dataclass(frozen=True)

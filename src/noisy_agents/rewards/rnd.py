@@ -18,7 +18,8 @@ from noisy_agents.rewards.prediction import (
     REWARD_CHUNK,
     PredictionOptions,
     PredictionReward,
-    masked_mean,
+    kept_rows,
+    mean_or_zero,
 )
 from noisy_agents.rewards.registry import register
 
@@ -140,12 +141,12 @@ class RND(PredictionReward):
 
     def _losses(self, batch: Transitions, rows: torch.Tensor) -> dict[str, torch.Tensor]:
         frames, targets = self._training_inputs(batch)
+        rows = kept_rows(rows, self.options.predictor_proportion, self.generator)
         on_device = rows.to(frames.device)
         sound = self._sound(batch, rows) if self.uses_sound else None
         prediction = self.networks["predictor"](frames.index_select(0, on_device), sound)
         errors = (prediction - targets.index_select(0, on_device)).square().mean(1)
-        keep = self.options.predictor_proportion
-        return {"predictor_loss": masked_mean(errors, keep, self.generator)}
+        return {"predictor_loss": mean_or_zero(errors)}
 
 
 @register("rnd-sound")
