@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+import torch.utils.serialization
 
 from noisy_agents.config import TrainConfig
 from noisy_agents.errors import UserError
@@ -207,9 +208,15 @@ class RunDirectory:
         self, state: dict[str, Any], update: int, periodic: bool, keep: int = 0
     ) -> Path:
         """Write ``latest.pt`` (and ``update_<N>.pt`` if periodic) atomically (temp + rename);
-        keep the newest ``keep`` periodic checkpoints (0: all)."""
+        keep the newest ``keep`` periodic checkpoints (0: all).
+
+        Only periodic checkpoints are forced to disk (``fsync``): a process that dies leaves
+        ``latest.pt`` whole in the page cache, and if the machine itself goes down before
+        the kernel wrote it, :meth:`load_checkpoint` falls back to the newest periodic one.
+        Syncing ``latest.pt`` after every update cost 80-400 ms of Disagreement's 4.6 s
+        iteration (191 MB)."""
         try:
-            _atomic_torch_save(state, self.latest_checkpoint)
+            _atomic_torch_save(state, self.latest_checkpoint, durable=False)
             if periodic:
                 _atomic_torch_save(state, self.checkpoints / f"update_{update:06d}.pt")
         except (OSError, RuntimeError) as exc:
@@ -292,13 +299,17 @@ def _write_error(exc: BaseException) -> str:
     return exc.strerror if exc is not None and exc.strerror else "the write failed"
 
 
-def _atomic_torch_save(state: dict[str, Any], path: Path) -> None:
+def _atomic_torch_save(state: dict[str, Any], path: Path, durable: bool = True) -> None:
     handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
     try:
         with os.fdopen(handle, "wb") as file:
-            torch.save(state, file)
-            file.flush()
-            os.fsync(file.fileno())
+            # torch.load checks no zip CRC (a flipped byte loads silently): computing them took
+            # a third of the time torch.save spends on a 191 MB state.
+            with torch.utils.serialization.config.patch({"save.compute_crc32": False}):
+                torch.save(state, file)
+            if durable:
+                file.flush()
+                os.fsync(file.fileno())
         os.replace(temporary, path)
     except BaseException:
         Path(temporary).unlink(missing_ok=True)
