@@ -100,7 +100,7 @@ class PredictionReward(IntrinsicReward):
         self.sound_statistics: RunningStandardizer | None = None
         self.sound_dim = 0
         if self.uses_sound:
-            self.sound_features = BatchSoundFeatures(spec, clips=self.sound_clips)
+            self.sound_features = BatchSoundFeatures(spec, clips=self.sound_clips, device=device)
             self.sound_dim = self.sound_features.dim
             self.sound_statistics = RunningStandardizer(self.sound_dim)
 
