@@ -16,10 +16,10 @@ from typing import Any
 
 from noisy_agents.errors import UserError
 
-#: Config keys that may differ between a checkpoint and the run that resumes it: they change where
-#: and how fast a run trains, not what it learns.
 #: The largest seed every RNG takes (numpy's and ALE's are 32-bit).
 MAX_SEED = 2**32 - 1
+#: Config keys that may differ between a checkpoint and the run that resumes it: they change where
+#: and how fast a run trains, not what it learns.
 RUNTIME_KEYS = (
     "run_dir",
     "progress",

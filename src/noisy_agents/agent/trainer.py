@@ -529,8 +529,8 @@ class Trainer:
                 return
             reason = f"env(s) {', '.join(map(str, differ))} replayed to other observations"
         warnings.warn(RESUMED_EPISODES.format(reason=reason), stacklevel=3)
-        self.envs.reset(seed=env_seeds(self.config.seed, self.config.num_envs, self.update))
-        self._observe(self.envs.reset()[0])
+        seeds = env_seeds(self.config.seed, self.config.num_envs, self.update)
+        self._observe(self.envs.reset(seed=seeds)[0])
 
 
 def explained_variance(predicted: torch.Tensor, target: torch.Tensor) -> float:
