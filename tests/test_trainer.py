@@ -260,6 +260,86 @@ def test_optimised_update_gives_the_straightforward_losses_and_weights(float64_d
     assert _largest_weight_difference(off_policy, off_reference) > 100 * SAME_UPDATE_TOLERANCE
 
 
+def _frostbite_images(count: int) -> torch.Tensor:
+    """``count`` real Frostbite observations (a multiple of 4), random actions from a reset."""
+    envs = make("Frostbite", num_envs=4, seed=0)
+    envs.reset()
+    frames = [envs.step(envs.action_space.sample())[0]["image"] for _ in range(count // 4)]
+    envs.close()
+    return torch.from_numpy(np.stack(frames).reshape(count, 4, 84, 84))
+
+
+def test_a_bfloat16_policy_computes_its_torso_in_bfloat16_and_learns_as_float32_does():
+    """Mixed precision: the torso's convolutions and linear layer run in bfloat16, the heads
+    and losses in float32; on real frames its outputs stay within bfloat16's rounding of the
+    float32 policy's, and one PPO update moves the weights the same way."""
+    images = _frostbite_images(64)
+    torch.manual_seed(0)
+    single = ActorCritic(18, ("ext",))
+    mixed = ActorCritic(18, ("ext",), precision="bfloat16")
+    mixed.load_state_dict(single.state_dict())
+    computed = []
+    for layer in mixed.torso:
+        layer.register_forward_hook(lambda _, __, out: computed.append(out.dtype))
+    actions = torch.randint(0, 18, (64,))
+    with torch.no_grad():
+        _, single_log_probs, _, single_values = single.act(images, actions)
+        _, mixed_log_probs, _, mixed_values = mixed.act(images, actions)
+    assert set(computed) == {torch.bfloat16}
+    assert mixed_log_probs.dtype == mixed_values["ext"].dtype == torch.float32
+    assert (mixed_log_probs - single_log_probs).abs().max() < 1e-3
+    assert (mixed_values["ext"] - single_values["ext"]).abs().max() < 1e-2
+    assert (mixed_log_probs - single_log_probs).abs().max() > 0  # not float32 in disguise
+
+    initial = [p.detach().clone() for p in single.parameters()]
+    settings = PPOSettings(0.1, 0.01, 0.5, 0.5, update_epochs=2, num_minibatches=2)
+    advantages = torch.randn(64)
+    returns = {"ext": single_values["ext"] + torch.randn(64)}
+    for policy, frames in ((single, FloatFrames(images)), (mixed, FloatFrames(images))):
+        if policy is mixed:
+            frames = frames.to(torch.bfloat16)
+        ppo_update(
+            policy,
+            torch.optim.SGD(policy.parameters(), lr=0.01),  # steps along the gradients
+            settings,
+            frames,
+            actions,
+            single_log_probs,
+            advantages,
+            returns,
+            single_values,
+            torch.Generator().manual_seed(1),
+        )
+    for start, p, q in zip(initial, single.parameters(), mixed.parameters(), strict=True):
+        assert p.dtype == q.dtype == torch.float32
+        single_step, mixed_step = (p - start).flatten(), (q - start).flatten()
+        assert torch.cosine_similarity(single_step, mixed_step, dim=0) > 0.9
+
+
+def test_a_bfloat16_run_trains_saves_its_precision_and_plays(tmp_path, capsys):
+    run = train(tiny_config(tmp_path, method="ppo", steps=128, precision="bfloat16"))
+    assert TrainConfig.load(run.config_path).precision == "bfloat16"
+    assert len(run.metrics_log().rows()) == 2
+    assert main(["evaluate", str(run.path), "--episodes", "1", "--max-steps", "20"]) == 0
+    assert json.loads(capsys.readouterr().out)["episodes"] == 1
+
+
+def test_bfloat16_on_a_cpu_without_bfloat16_instructions_warns(tmp_path):
+    """oneDNN limited to AVX2 (as on an AMD EPYC host of this machine kind) emulates bfloat16."""
+    argv = ["train", "--method", "ppo", "--precision", "bfloat16", "--steps", "64"]
+    argv += ["--num-envs", "2", "--rollout-steps", "32", "--update-epochs", "1"]
+    argv += ["--num-minibatches", "2", "--torch-threads", "1", "--no-progress"]
+    finished = subprocess.run(
+        [sys.executable, "-m", "noisy_agents", *argv, "--run-dir", str(tmp_path / "run")],
+        env={**os.environ, "ONEDNN_MAX_CPU_ISA": "AVX2"},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert finished.returncode == 0, finished.stderr
+    assert "this CPU has no bfloat16 instructions" in finished.stderr
+
+
 def test_short_aep_run_writes_the_whole_run_directory(tmp_path):
     run = train(tiny_config(tmp_path, steps=192, checkpoint_every=2))
     assert TrainConfig.load(run.config_path).method == "aep"
@@ -383,7 +463,14 @@ def test_bad_train_arguments_exit_2_with_one_error_line(argv, message, capsys, t
 
 
 @pytest.mark.parametrize(
-    "argv", [["train", "--steps", "0"], ["train", "--num-envs", "-3"], ["train", "--device", "tpu"]]
+    "argv",
+    [
+        ["train", "--steps", "0"],
+        ["train", "--num-envs", "-3"],
+        ["train", "--device", "tpu"],
+        ["train", "--precision", "float16"],
+        ["bench", "--precision", "half"],
+    ],
 )
 def test_bad_flag_values_exit_2(argv, capsys):
     with pytest.raises(SystemExit) as exited:

@@ -272,8 +272,12 @@ def run_benchmarks(
     repeats: int = 1,
     device: str = "cpu",
     torch_threads: int = 0,
+    precision: str = "float32",
 ) -> str:
     """Measure everything and return it as one markdown table (it reads as text too).
+
+    ``precision`` is that of this project's policies (``TrainConfig.precision``); SB3's PPO
+    trains in float32, as it always does.
 
     With ``repeats > 1`` the training runs go round ``repeats`` times, SB3 and ``ppo`` next to
     each other each round, and each rate is the median of its rounds: on a shared machine that
@@ -290,7 +294,7 @@ def run_benchmarks(
 
     names = ["ppo"] + [m for m in methods if m != "ppo"]
     with_sb3 = sb3_available()
-    overrides = {"device": device, "torch_threads": torch_threads}
+    overrides = {"device": device, "torch_threads": torch_threads, "precision": precision}
     rounds: dict[str, list[TrainingSpeed]] = {name: [] for name in names}
     if with_sb3:
         rounds["sb3-ppo"] = []
@@ -322,7 +326,7 @@ def run_benchmarks(
     header = [
         f"Measured {time.strftime('%Y-%m-%d %H:%M')} on {machine_description(device)}. "
         f"Training: median over updates {WARMUP_UPDATES + 1}-{updates} of each run, "
-        f"median of {repeats} round(s).",
+        f"median of {repeats} round(s); this project's policies in {precision}.",
         "",
         "| what | measured | ratio |",
         "|---|---|---|",

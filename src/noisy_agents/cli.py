@@ -16,6 +16,7 @@ from noisy_agents import __version__
 from noisy_agents.config import (
     MAX_SEED,
     POSITIVE_INTS,
+    PRECISIONS,
     PRESETS,
     TrainConfig,
     check_torch_threads,
@@ -99,7 +100,11 @@ class ErrorLineParser(argparse.ArgumentParser):
 #: TrainConfig fields that are not a flag of their own: options come as KEY=VALUE, and the
 #: progress bar is turned off with --no-progress.
 NOT_FLAGS = ("reward_options", "env_options", "progress")
-CHOICES = {"device": ("auto", "cpu", "cuda"), "vectorization": ("sync", "async", "shards")}
+CHOICES = {
+    "device": ("auto", "cpu", "cuda"),
+    "vectorization": ("sync", "async", "shards"),
+    "precision": PRECISIONS,
+}
 
 
 def config_flags() -> list[dataclasses.Field]:
@@ -313,6 +318,7 @@ def run_bench(args: argparse.Namespace) -> int:
         repeats=args.repeats,
         device=select_device(args.device).type,
         torch_threads=args.torch_threads,
+        precision=args.precision,
     )
     print(table)
     if args.out:
@@ -414,6 +420,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--seconds", type=positive_int, default=5, help="per env benchmark")
     bench.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
     bench.add_argument("--torch-threads", type=int, default=0, help="0: one per core")
+    bench.add_argument(
+        "--precision", choices=PRECISIONS, default="float32", help="of this project's policies"
+    )
     bench.add_argument("--out", type=file_path, help="also write the table (markdown) to this file")
     bench.set_defaults(run=run_bench)
 

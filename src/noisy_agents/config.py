@@ -28,6 +28,8 @@ RUNTIME_KEYS = (
     "vectorization",
     "keep_checkpoints",
 )
+#: What the policy's torso computes in: float32, or bfloat16 (mixed precision, see ActorCritic).
+PRECISIONS = ("float32", "bfloat16")
 #: Fields that take a positive integer.
 POSITIVE_INTS = (
     "steps",
@@ -96,6 +98,9 @@ class TrainConfig:
     checkpoint_every: int = knob(50, "updates between periodic checkpoints (latest.pt: each)")
     keep_checkpoints: int = knob(5, "periodic checkpoints kept, the newest (0: all)")
     device: str = knob("auto", "auto, cpu or cuda")
+    precision: str = knob(
+        "float32", "the policy's torso in float32, or bfloat16 (mixed; fast with AMX or a GPU)"
+    )
     torch_threads: int = knob(0, "torch threads, and env shards (0: one per core)")
     progress: bool = knob(True, "draw a progress bar")
 
@@ -145,6 +150,8 @@ class TrainConfig:
             )
         if self.device not in ("auto", "cpu", "cuda"):
             raise UserError(f"--device must be auto, cpu or cuda, got '{self.device}'")
+        if self.precision not in PRECISIONS:
+            raise UserError(f"--precision must be float32 or bfloat16, got '{self.precision}'")
         check_torch_threads(self.torch_threads)
         if self.run_dir is not None and not str(self.run_dir).strip():
             raise UserError("--run-dir must name a directory, got ''")

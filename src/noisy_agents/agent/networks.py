@@ -6,6 +6,7 @@ import torch
 from torch import nn
 from torch.distributions import Categorical
 
+from noisy_agents.config import PRECISIONS
 from noisy_agents.nn import conv_input, orthogonal_init_
 
 
@@ -14,12 +15,23 @@ class ActorCritic(nn.Module):
 
     ``value_heads`` is e.g. ``("int",)`` for intrinsic-only training, ``("ext",)`` for plain PPO
     and ``("ext", "int")`` for the combined setting of RND.
+
+    ``precision="bfloat16"`` runs the torso's convolutions and matrix products in bfloat16 under
+    ``torch.autocast`` (several times faster on CPUs with AMX and on GPUs); the weights, their
+    gradients, the optimiser, the heads and every loss stay float32.
     """
 
     def __init__(
-        self, num_actions: int, value_heads: tuple[str, ...], in_channels: int = 4
+        self,
+        num_actions: int,
+        value_heads: tuple[str, ...],
+        in_channels: int = 4,
+        precision: str = "float32",
     ) -> None:
         super().__init__()
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {PRECISIONS}, got '{precision}'")
+        self.precision = precision
         self.torso = nn.Sequential(
             orthogonal_init_(nn.Conv2d(in_channels, 32, 8, stride=4)),
             nn.ReLU(),
@@ -37,8 +49,13 @@ class ActorCritic(nn.Module):
         )
 
     def features(self, images: torch.Tensor) -> torch.Tensor:
-        """The torso's 512 features of images ``(N, C, 84, 84)``."""
-        return self.torso(conv_input(images))
+        """The torso's 512 features of images ``(N, C, 84, 84)``, in float32 (or the default
+        float dtype) whatever the precision."""
+        if self.precision == "float32":
+            return self.torso(conv_input(images))
+        with torch.autocast(images.device.type, dtype=torch.bfloat16):
+            hidden = self.torso(conv_input(images))
+        return hidden.float()
 
     def values(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
         """Each value head's estimate, ``(N,)`` by head name."""

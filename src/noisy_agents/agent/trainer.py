@@ -94,7 +94,8 @@ def value_streams(config: TrainConfig) -> tuple[ValueStream, ...]:
 
 def make_policy(config: TrainConfig, num_actions: int) -> ActorCritic:
     """The policy a run of ``config`` trains (and plays): one value head per value stream."""
-    return ActorCritic(num_actions, tuple(s.head for s in value_streams(config)))
+    heads = tuple(stream.head for stream in value_streams(config))
+    return ActorCritic(num_actions, heads, precision=config.precision)
 
 
 class Trainer:
@@ -123,6 +124,13 @@ class Trainer:
                 "torch was imported before noisy_agents, so its OpenMP threads spin-wait and "
                 "sharded envs run slower than sync ones; import noisy_agents first or set "
                 "OMP_WAIT_POLICY=PASSIVE",
+                stacklevel=2,
+            )
+        cpu_bfloat16 = config.precision == "bfloat16" and self.device.type == "cpu"
+        if cpu_bfloat16 and not torch.ops.mkldnn._is_mkldnn_bf16_supported():
+            warnings.warn(
+                "this CPU has no bfloat16 instructions (AVX-512 BF16 or AMX): --precision "
+                "bfloat16 is emulated here, about 10x slower than float32; use float32",
                 stacklevel=2,
             )
         seed_everything(config.seed)
@@ -377,11 +385,14 @@ class Trainer:
             advantages += stream.advantage_coef * adv
             returns[stream.head] = ret.reshape(-1).to(self.device)
             fit[f"explained_variance_{stream.head}"] = explained_variance(values[stream.head], ret)
+        frames = batch.frames(self.device)
+        if self.config.precision == "bfloat16":
+            frames = frames.to(torch.bfloat16)
         losses = ppo_update(
             self.policy,
             self.optimizer,
             self.ppo,
-            batch.frames(self.device),
+            frames,
             rollout.actions.reshape(-1).to(self.device),
             rollout.log_probs.reshape(-1).to(self.device),
             advantages.reshape(-1).to(self.device),

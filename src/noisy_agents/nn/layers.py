@@ -46,6 +46,14 @@ class FloatFrames:
     def __len__(self) -> int:
         return self._rows_last.shape[0]
 
+    def to(self, dtype: torch.dtype) -> FloatFrames:
+        """These frames in ``dtype`` (bfloat16 for a mixed-precision model, whose minibatches
+        then gather half the bytes and need no cast): one cast, not a second conversion."""
+        converted = FloatFrames.__new__(FloatFrames)
+        converted.device = self.device
+        converted._rows_last = self._rows_last.to(dtype)
+        return converted
+
     def all(self) -> torch.Tensor:
         """Every frame, ``(N, C, H, W)`` in channels-last memory."""
         return self._rows_last.permute(0, 3, 1, 2)
