@@ -8,7 +8,9 @@ input from the rollout's uint8 frames (fancy indexing, ``index_select``, and gat
 frames converted once per update by ``FloatFrames``, as the trainer does); then one whole
 ``ppo_update`` of a 1,024-step rollout (4 epochs x 4 minibatches) with the trainer's fused Adam,
 and how near the CPU's float32 ceiling that is: the minibatch's FLOPs (torch's
-``FlopCounterMode``) over its time, next to a 2048x2048 matrix product's rate.
+``FlopCounterMode``) over its time, next to a 2048x2048 matrix product's rate. The same again
+for ``--precision bfloat16`` (the torso under bfloat16 autocast, frames gathered as bfloat16),
+next to a bfloat16 matrix product (AMX where the CPU has it).
 """
 
 from __future__ import annotations
@@ -51,23 +53,29 @@ def main() -> None:
     policy = ActorCritic(ACTIONS, ("ext",))
     optimizer = torch.optim.Adam(policy.parameters(), lr=2.5e-4, eps=1e-5, fused=True)
 
-    def train_step(images: torch.Tensor) -> None:
-        hidden = policy.torso(images)
-        log_probs = torch.log_softmax(policy.actor(hidden), -1)
+    mixed = ActorCritic(ACTIONS, ("ext",), precision="bfloat16")
+    mixed_optimizer = torch.optim.Adam(mixed.parameters(), lr=2.5e-4, eps=1e-5, fused=True)
+
+    def train_step(images: torch.Tensor, model: ActorCritic = policy) -> None:
+        hidden = model.features(images)
+        log_probs = torch.log_softmax(model.actor(hidden), -1)
         loss = -log_probs.gather(1, actions[index, None]).mean()
-        loss = loss + policy.critics["ext"](hidden).pow(2).mean()
-        optimizer.zero_grad()
+        loss = loss + model.critics["ext"](hidden).pow(2).mean()
+        model_optimizer = optimizer if model is policy else mixed_optimizer
+        model_optimizer.zero_grad()
         loss.backward()
-        optimizer.step()
+        model_optimizer.step()
 
     minibatch = frames[index]
     contiguous = minibatch.float() / 255.0
     channels_last = contiguous.contiguous(memory_format=torch.channels_last)
     converted = FloatFrames(frames)
+    mixed_frames = converted.to(torch.bfloat16).rows(index)
     print(f"{args.threads} threads; one minibatch of {MINIBATCH} frames, median ms:")
     rows = {
         "forward+backward+Adam, NCHW float frames": lambda: train_step(contiguous),
         "forward+backward+Adam, channels-last frames": lambda: train_step(channels_last),
+        "forward+backward+Adam, bfloat16 torso and frames": lambda: train_step(mixed_frames, mixed),
         "minibatch input: conv_input(frames[index])": lambda: conv_input(frames[index]),
         "minibatch input: conv_input(frames.index_select(0, index))": lambda: conv_input(
             frames.index_select(0, index)
@@ -85,12 +93,13 @@ def main() -> None:
     returns = {"ext": values["ext"] + torch.randn(BATCH)}
     advantages = torch.randn(BATCH)
 
-    def update() -> None:
+    def update(model: ActorCritic = policy) -> None:
+        batch_frames = FloatFrames(frames)
         ppo_update(
-            policy,
-            optimizer,
+            model,
+            optimizer if model is policy else mixed_optimizer,
             settings,
-            FloatFrames(frames),
+            batch_frames if model is policy else batch_frames.to(torch.bfloat16),
             actions,
             old_log_probs,
             advantages,
@@ -99,24 +108,29 @@ def main() -> None:
             generator,
         )
 
-    repeats = max(1, args.repeats // 4)
-    update_ms = milliseconds(update, repeats)
-    print(f"ppo_update of {BATCH} steps (16 minibatches): {update_ms:.0f} ms")
-
     counter = FlopCounterMode(display=False)
     with counter:
         train_step(channels_last)
     minibatch_gflop = counter.get_total_flops() / 1e9
-    square = torch.randn(2048, 2048)
-    sgemm_rate = 2 * 2048**3 / 1e9 / (milliseconds(lambda: square @ square, args.repeats) / 1e3)
-    minibatch_rate = minibatch_gflop / (milliseconds(lambda: train_step(channels_last), 3) / 1e3)
-    update_rate = 16 * minibatch_gflop / (update_ms / 1e3)
-    print(
-        f"float32 ceiling: 2048x2048 matmul {sgemm_rate:.0f} GFLOP/s; one minibatch is "
-        f"{minibatch_gflop:.1f} GFLOP, trained at {minibatch_rate:.0f} GFLOP/s "
-        f"({minibatch_rate / sgemm_rate:.0%}); the whole update at {update_rate:.0f} GFLOP/s "
-        f"({update_rate / sgemm_rate:.0%})"
-    )
+    repeats = max(1, args.repeats // 4)
+    for name, model, images in (
+        ("float32", policy, channels_last),
+        ("bfloat16", mixed, mixed_frames),
+    ):
+        update_ms = milliseconds(lambda model=model: update(model), repeats)
+        print(f"ppo_update of {BATCH} steps (16 minibatches), {name}: {update_ms:.0f} ms")
+        square = torch.randn(2048, 2048, dtype=getattr(torch, name))
+        matmul_ms = milliseconds(lambda square=square: square @ square, args.repeats)
+        ceiling = 2 * 2048**3 / 1e9 / (matmul_ms / 1e3)
+        minibatch_ms = milliseconds(lambda model=model, images=images: train_step(images, model), 3)
+        minibatch_rate = minibatch_gflop / (minibatch_ms / 1e3)
+        update_rate = 16 * minibatch_gflop / (update_ms / 1e3)
+        print(
+            f"{name} ceiling: 2048x2048 matmul {ceiling:.0f} GFLOP/s; one minibatch is "
+            f"{minibatch_gflop:.1f} GFLOP, trained at {minibatch_rate:.0f} GFLOP/s "
+            f"({minibatch_rate / ceiling:.0%}); the whole update at {update_rate:.0f} GFLOP/s "
+            f"({update_rate / ceiling:.0%})"
+        )
 
 
 if __name__ == "__main__":
