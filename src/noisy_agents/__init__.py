@@ -3,16 +3,20 @@
 import os
 import sys
 
-# OpenMP threads that spin-wait after each torch op hold the core the env worker processes step
-# on. Waiting passively made sharded PPO rollouts 16-33% faster on 2 cores, and the PPO update no
-# slower (BENCHMARKS.md). It only acts if torch is not imported yet; a user's own setting wins.
-#: ``OMP_WAIT_POLICY`` as it was before this import (None: unset); benchmarks run other libraries
-#: with it.
-USER_OMP_WAIT_POLICY = os.environ.get("OMP_WAIT_POLICY")
-#: Whether this process's OpenMP threads wait passively (torch reads the setting when imported).
-PASSIVE_OPENMP = (USER_OMP_WAIT_POLICY or "").upper() == "PASSIVE" or (
-    USER_OMP_WAIT_POLICY is None and "torch" not in sys.modules
-)
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+# Between torch ops, OpenMP threads that spin-wait hold the core the env worker processes step
+# on (libgomp's default spins 300,000 rounds), and threads that sleep at once (PASSIVE alone)
+# wake late for the next op, which made the baselines' many small products 20-30% slower. So
+# they spin 10,000 rounds, then sleep (BENCHMARKS.md). This only acts if torch is not imported
+# yet; a user's own settings win.
+#: What importing noisy_agents sets, unless the environment has it.
+OPENMP_SETTINGS = {"OMP_WAIT_POLICY": "PASSIVE", "GOMP_SPINCOUNT": "10000"}
+#: The environment's values of those before this import (None: unset); benchmarks run other
+#: libraries with them.
+USER_OPENMP = {name: os.environ.get(name) for name in OPENMP_SETTINGS}
+#: Whether this process's OpenMP threads wait as chosen, by us or by the user (torch reads the
+#: settings when it is imported).
+OPENMP_CHOSEN = "torch" not in sys.modules or any(v is not None for v in USER_OPENMP.values())
+for _name, _value in OPENMP_SETTINGS.items():
+    os.environ.setdefault(_name, _value)
 
 __version__ = "0.1.0"

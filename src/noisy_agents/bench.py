@@ -26,7 +26,7 @@ import numpy as np
 import torch
 from gymnasium.vector import VectorEnv
 
-from noisy_agents import USER_OMP_WAIT_POLICY
+from noisy_agents import OPENMP_SETTINGS, USER_OPENMP
 from noisy_agents.audio import SoundTextures
 from noisy_agents.config import TrainConfig
 from noisy_agents.envs import available_cores, make
@@ -216,18 +216,18 @@ def sb3_ppo_speed(updates: int = 6, device: str = "cpu", torch_threads: int = 0)
     """Stable-Baselines3's PPO (CnnPolicy) on ``FrostbiteNoFrameskip-v4`` with SB3's Atari
     wrappers and our PPO settings, in a fresh process. Needs the ``[bench]`` extra.
 
-    The process gets the environment an SB3 user has: without the ``OMP_WAIT_POLICY`` that
-    importing noisy_agents sets.
+    The process gets the environment an SB3 user has: without the OpenMP settings that
+    importing noisy_agents makes (``OPENMP_SETTINGS``).
     """
-    ours = os.environ.pop("OMP_WAIT_POLICY", None)
-    if USER_OMP_WAIT_POLICY is not None:
-        os.environ["OMP_WAIT_POLICY"] = USER_OMP_WAIT_POLICY
+    ours = {name: os.environ.pop(name, None) for name in OPENMP_SETTINGS}
+    os.environ.update({name: value for name, value in USER_OPENMP.items() if value is not None})
     try:
         return _in_fresh_process(_sb3_train_and_time, updates, device, torch_threads)
     finally:
-        os.environ.pop("OMP_WAIT_POLICY", None)
-        if ours is not None:
-            os.environ["OMP_WAIT_POLICY"] = ours
+        for name, value in ours.items():
+            os.environ.pop(name, None)
+            if value is not None:
+                os.environ[name] = value
 
 
 def sb3_available() -> bool:

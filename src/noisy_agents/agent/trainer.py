@@ -20,7 +20,7 @@ from gymnasium.vector import VectorEnv
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
-from noisy_agents import PASSIVE_OPENMP
+from noisy_agents import OPENMP_CHOSEN
 from noisy_agents.agent.networks import ActorCritic
 from noisy_agents.agent.normalization import IntrinsicRewardNormalizer
 from noisy_agents.agent.ppo import PPOSettings, ValueStream, gae, ppo_update
@@ -119,11 +119,11 @@ class Trainer:
         cores = config.torch_threads or available_cores()
         torch.set_num_threads(cores)
         keep_freed_memory()
-        if config.vectorization == "shards" and cores > 1 and not PASSIVE_OPENMP:
+        if config.vectorization == "shards" and cores > 1 and not OPENMP_CHOSEN:
             warnings.warn(
                 "torch was imported before noisy_agents, so its OpenMP threads spin-wait and "
                 "sharded envs run slower than sync ones; import noisy_agents first or set "
-                "OMP_WAIT_POLICY=PASSIVE",
+                "OMP_WAIT_POLICY=PASSIVE GOMP_SPINCOUNT=10000",
                 stacklevel=2,
             )
         cpu_bfloat16 = config.precision == "bfloat16" and self.device.type == "cpu"
