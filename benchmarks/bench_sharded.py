@@ -8,6 +8,10 @@ Bare ale-py: ``AtariEnv(frameskip=4, grayscale)`` in a ``SyncVectorEnv``, no sou
 
 from __future__ import annotations
 
+# First, so that its OpenMP settings act (torch reads them when it is imported): the trainer's.
+import noisy_agents  # noqa: F401
+
+# isort: split
 import argparse
 import time
 

@@ -15,6 +15,10 @@ next to a bfloat16 matrix product (AMX where the CPU has it).
 
 from __future__ import annotations
 
+# First, so that its OpenMP settings act (torch reads them when it is imported): the trainer's.
+import noisy_agents  # noqa: F401
+
+# isort: split
 import argparse
 import time
 from collections.abc import Callable
