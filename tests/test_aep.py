@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
-from rollouts import record
 
 from noisy_agents.envs.atari import ATARI_SAMPLE_RATE
-from noisy_agents.rewards import EnvSpec, Transitions, make_reward
+from noisy_agents.rewards import EnvSpec, Transitions, make_reward, random_transitions
 from noisy_agents.rewards.aep import COLLECT, PREDICT
 
 CPU = torch.device("cpu")
@@ -107,7 +108,7 @@ def test_novelty_is_high_for_a_new_sound_and_low_for_a_known_one():
 @pytest.fixture(scope="module")
 def frostbite_batches() -> list[Transitions]:
     """Three consecutive-seed batches of 4 envs x 256 random steps of Frostbite."""
-    return [record("Frostbite", 256, seed=seed, num_envs=4)[0] for seed in range(3)]
+    return [random_transitions("Frostbite", 256, seed=seed, num_envs=4)[0] for seed in range(3)]
 
 
 @pytest.mark.slow
@@ -150,6 +151,33 @@ def test_state_dict_round_trip_through_a_weights_only_checkpoint(frostbite_batch
     restored.load_state_dict(torch.load(tmp_path / "aep.pt", weights_only=True))
     batch = frostbite_batches[1]
     torch.testing.assert_close(aep.compute(batch), restored.compute(batch))
+
+
+def test_a_bfloat16_classifier_rewards_as_a_float32_one_does(frostbite_batches):
+    """The same phase 1 (float32 sound features), the same event classes, then a classifier
+    under bfloat16 autocast whose rewards agree with the float32 one's."""
+    spec = EnvSpec((4, 84, 84), 18, 2048, ATARI_SAMPLE_RATE)
+    modules = [
+        make_reward(
+            "aep", spec, CPU, 0, collect_steps=1024, encoder_dim=32, hidden_dim=32, precision=p
+        )
+        for p in ("float32", "bfloat16")
+    ]
+
+    def fresh(batch: Transitions) -> Transitions:  # without another module's caches
+        return dataclasses.replace(batch, derived={}, _frames={})
+
+    for module in modules:
+        for batch in frostbite_batches[:2]:
+            module.compute(fresh(batch))
+            module.update(fresh(batch))
+    assert modules[0].metrics() == modules[1].metrics()
+    assert torch.equal(modules[0].event_centres, modules[1].event_centres)
+    rewards = [m.compute(fresh(frostbite_batches[2])) for m in modules]
+    assert rewards[1].dtype == torch.float32
+    assert torch.corrcoef(torch.stack(rewards))[0, 1] > 0.99
+    assert (rewards[1] - rewards[0]).abs().mean() < 0.03 * rewards[0].abs().mean()
+    assert not torch.equal(*rewards)
 
 
 def test_random_collection_asks_for_random_actions_only_in_phase_one():

@@ -8,10 +8,17 @@ from collections.abc import Iterator
 
 import pytest
 import torch
-from rollouts import record
 
 from noisy_agents.errors import UserError
-from noisy_agents.rewards import REWARDS, EnvSpec, IntrinsicReward, Transitions, make_reward
+from noisy_agents.rewards import (
+    REWARDS,
+    EnvSpec,
+    IntrinsicReward,
+    Transitions,
+    make_reward,
+    random_transitions,
+)
+from noisy_agents.rewards.sound import BatchSoundFeatures
 
 BASELINES = [
     "icm",
@@ -44,13 +51,13 @@ def one_thread() -> Iterator[None]:
 @pytest.fixture(scope="module")
 def game() -> tuple[Transitions, EnvSpec]:
     """64 transitions of Frostbite; many of its steps make a sound."""
-    return record("Frostbite", 32)
+    return random_transitions("Frostbite", 32)
 
 
 @pytest.fixture(scope="module")
 def novel() -> Transitions:
     """Transitions none of the modules trained on: another game, other frames and sounds."""
-    batch, _ = record("MsPacman", 32, seed=1)
+    batch, _ = random_transitions("MsPacman", 32, seed=1)
     return batch
 
 
@@ -168,7 +175,7 @@ def test_bad_options_are_user_errors(
 def test_fixed_features_reuse_the_next_rows_encoding(name: str) -> None:
     """next_observations[i] is observations[i + num_envs] but at the rollout's last step and at
     episode ends: the cache encodes only those again, and gives what encoding all would."""
-    batch, spec = record("Frostbite", 24, num_envs=3, max_episode_steps=10)
+    batch, spec = random_transitions("Frostbite", 24, num_envs=3, max_episode_steps=10)
     module = small(name, 0, spec)
     module.update(batch)  # the warm-up fits the frame statistics
     features, next_features = module._fixed_features(batch)
@@ -182,7 +189,7 @@ def test_fixed_features_reuse_the_next_rows_encoding(name: str) -> None:
 @pytest.mark.parametrize("name", ["icm", "rf"])
 def test_frames_normalised_in_one_pass_as_written_out(name: str) -> None:
     """The encoder's input is bit for bit ``(frames.float() - mean) / std``, channels-last."""
-    batch, spec = record("Frostbite", 24, num_envs=3, max_episode_steps=10)
+    batch, spec = random_transitions("Frostbite", 24, num_envs=3, max_episode_steps=10)
     module = small(name, 0, spec)
     module.update(batch)  # the warm-up fits the frame statistics
     stats = module.statistics["observations"]
@@ -193,7 +200,7 @@ def test_frames_normalised_in_one_pass_as_written_out(name: str) -> None:
 
 
 def test_distinct_frames_hold_every_next_observation() -> None:
-    batch, _ = record("Frostbite", 24, num_envs=3, max_episode_steps=10)
+    batch, _ = random_transitions("Frostbite", 24, num_envs=3, max_episode_steps=10)
     frames, next_index = batch.distinct_frames()
     ends = int((~batch.next_is_following()).sum())
     assert 3 <= ends < len(batch) and len(frames) == len(batch) + ends
@@ -274,7 +281,7 @@ def test_optimised_modules_train_as_the_straightforward_ones(name, reference):
     """Same rewards, and after an update the same weights, up to float32 rounding, on a real
     batch with episode ends. The tolerances hold whatever kernels the CPU picks (AVX2, AVX-512):
     rewards to 1e-5 of their value, weights to 1e-6, a thousandth of one Adam step here."""
-    batch, spec = record("Frostbite", 24, num_envs=3, max_episode_steps=10)
+    batch, spec = random_transitions("Frostbite", 24, num_envs=3, max_episode_steps=10)
     modules = [small(name, 0, spec), reference(spec, CPU, 0, **SMALL, feature_dim=32)]
     before = [p.detach().clone() for p in modules[0].networks.parameters()]
     for module in modules:
@@ -300,10 +307,58 @@ FIELDS = (
 )
 
 
+def agree(reference: torch.Tensor, other: torch.Tensor) -> None:
+    """Rewards of a bfloat16 module against the float32 one's: the same ranking and scale,
+    within bfloat16's rounding (measured on 1,024-step Frostbite rollouts with the default
+    sizes, ``benchmarks/precision_rewards.py``: 0.13-0.17% apart, correlation 0.99999), and
+    not the float32 rewards themselves."""
+    assert reference.dtype == other.dtype == torch.float32
+    assert torch.corrcoef(torch.stack([reference, other]))[0, 1] > 0.99
+    assert (other - reference).abs().mean() < 0.03 * reference.abs().mean()
+    assert not torch.equal(reference, other)
+
+
+@pytest.mark.parametrize("name", ["rf", "rnd", "icm", "disagreement-sound"])
+def test_bfloat16_modules_reward_as_float32_ones_do(name: str) -> None:
+    """``precision="bfloat16"``: the networks' products run in bfloat16 (AMX, tensor cores),
+    the rewards and losses come out float32 and agree with a float32 module's after the same
+    update on the same real batch."""
+    batch, spec = random_transitions("Frostbite", 24, num_envs=3, max_episode_steps=10)
+    # The methods' own step (SMALL's 1e-3 lets ICM's two encoders drift 4% apart in 4 steps).
+    options = {**SMALL, "learning_rate": 1e-4, "feature_dim": 32}
+    modules = {
+        precision: make_reward(name, spec, CPU, 0, **options, precision=precision)
+        for precision in ("float32", "bfloat16")
+    }
+    computed = []
+    for layer in modules["bfloat16"].networks.modules():
+        if isinstance(layer, torch.nn.Linear | torch.nn.Conv2d):
+            layer.register_forward_hook(lambda _, __, out: computed.append(out.dtype))
+    for module in modules.values():
+        module.update(batch)  # warm-up
+        metrics = module.update(batch)
+        assert all(torch.isfinite(torch.tensor(v)) for v in metrics.values())
+    fresh = [Transitions(*(getattr(batch, f) for f in FIELDS)) for _ in modules]
+    rewards = [m.compute(b) for m, b in zip(modules.values(), fresh, strict=True)]
+    assert set(computed) == {torch.bfloat16}
+    agree(*rewards)
+
+
+def test_sound_features_stay_float32_inside_autocast() -> None:
+    """The textures cluster and label AEP's events and feed the *-sound baselines: a bfloat16
+    network's autocast must not reach the filterbank's products."""
+    batch, spec = random_transitions("Frostbite", 24, num_envs=3)
+    features = BatchSoundFeatures(spec)
+    plain = features(Transitions(*(getattr(batch, f) for f in FIELDS)))
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        under_autocast = features(Transitions(*(getattr(batch, f) for f in FIELDS)))
+    assert torch.equal(plain, under_autocast)
+
+
 def test_checkpoints_of_the_unfused_optimiser_load_fused() -> None:
     """A checkpoint from before the fused Adam goes on training with the fused kernel, as the
     module that wrote it would have."""
-    batch, spec = record("Frostbite", 24, num_envs=3, max_episode_steps=10)
+    batch, spec = random_transitions("Frostbite", 24, num_envs=3, max_episode_steps=10)
     old = StraightforwardRF(spec, CPU, 0, **SMALL, feature_dim=32)
     old.update(batch)  # warm-up
     old.update(batch)

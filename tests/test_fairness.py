@@ -9,14 +9,14 @@ import pytest
 import torch
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
-from rollouts import StatelessReward, record
+from rollouts import StatelessReward
 from test_aep import SPEC, synthetic_batch
 from test_trainer import TINY_AEP, tiny_config, train
 
 from noisy_agents.agent.trainer import Trainer, value_streams
 from noisy_agents.config import TrainConfig
 from noisy_agents.envs import env_seeds
-from noisy_agents.rewards import REWARDS, Transitions, make_reward, register
+from noisy_agents.rewards import REWARDS, Transitions, make_reward, random_transitions, register
 from noisy_agents.rewards.aep import PREDICT
 from noisy_agents.rewards.prediction import WARMUP_STEPS
 from noisy_agents.rewards.registry import reward_options
@@ -136,7 +136,7 @@ def test_baselines_warm_up_on_as_many_random_steps_as_aep_collects(name):
     assert (
         reward_options(name)["init_steps"] == WARMUP_STEPS == reward_options("aep")["collect_steps"]
     )
-    batch, spec = record("Frostbite", 32)
+    batch, spec = random_transitions("Frostbite", 32)
     rollout = Transitions(  # 1,024 transitions, as many as an 8-env rollout
         batch.observations.repeat(16, 1, 1, 1),
         batch.actions.repeat(16),
@@ -158,7 +158,7 @@ def test_baselines_warm_up_on_as_many_random_steps_as_aep_collects(name):
 def test_forward_models_hear_the_clip_of_s_t_not_the_outcome(name):
     """The clip an action produces arrives with s_{t+1}: it must not be the forward model's
     input. Silencing it leaves the reward unchanged; silencing the clip heard at s_t does not."""
-    batch, spec = record("Frostbite", 32)
+    batch, spec = random_transitions("Frostbite", 32)
     module = make_reward(name, spec, CPU, feature_dim=32, hidden_dim=32, init_steps=64)
     module.update(batch)
     module.update(batch)
@@ -181,7 +181,8 @@ def test_forward_models_hear_the_clip_of_s_t_not_the_outcome(name):
 
 
 def test_observation_sounds_are_the_previous_clip_and_silence_after_a_reset():
-    batch, _ = record("Pong", 40, num_envs=2)  # Pong: a point ends no episode, but sounds
+    # Pong: a point ends no episode, but sounds.
+    batch, _ = random_transitions("Pong", 40, num_envs=2)
     steps = len(batch) // 2
     sounds = batch.sounds.reshape(steps, 2, -1)
     heard = batch.observation_sounds.reshape(steps, 2, -1)

@@ -38,11 +38,10 @@ def test_own_reward_trains_end_to_end(loudness, tmp_path, capsys):
 
 def test_own_reward_learns_and_its_reward_falls(loudness):
     import torch
-    from rollouts import record
 
-    from noisy_agents.rewards import make_reward
+    from noisy_agents.rewards import make_reward, random_transitions
 
-    batch, spec = record("Frostbite", 32)
+    batch, spec = random_transitions("Frostbite", 32)
     module = make_reward(loudness, spec, torch.device("cpu"), seed=0)
     before = module.compute(batch).mean().item()
     for _ in range(30):

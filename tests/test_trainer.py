@@ -23,6 +23,7 @@ from noisy_agents.agent.trainer import Trainer
 from noisy_agents.cli import main
 from noisy_agents.config import TrainConfig
 from noisy_agents.envs import make
+from noisy_agents.errors import UserError
 from noisy_agents.nn import FloatFrames
 from noisy_agents.rewards import REWARDS, register
 from noisy_agents.runs import RunDirectory
@@ -322,6 +323,32 @@ def test_a_bfloat16_run_trains_saves_its_precision_and_plays(tmp_path, capsys):
     assert len(run.metrics_log().rows()) == 2
     assert main(["evaluate", str(run.path), "--episodes", "1", "--max-steps", "20"]) == 0
     assert json.loads(capsys.readouterr().out)["episodes"] == 1
+
+
+def test_a_bfloat16_run_computes_its_reward_networks_in_bfloat16_too(tmp_path):
+    """--precision is that of every network of the run: the reward module's options say it,
+    in config.json too, and its networks' products run in bfloat16."""
+    options = {"init_steps": 64, "feature_dim": 32, "hidden_dim": 32}
+    config = tiny_config(tmp_path, method="rf", precision="bfloat16", reward_options=options)
+    run = RunDirectory.create(config.run_dir, config)
+    trainer = Trainer(config, run)
+    assert trainer.reward.options.precision == "bfloat16"
+    computed = []
+    trainer.reward.networks["dynamics"][0].out.register_forward_hook(
+        lambda _, __, out: computed.append(out.dtype)
+    )
+    trainer.train()
+    assert TrainConfig.load(run.config_path).reward_options["precision"] == "bfloat16"
+    assert computed and set(computed) == {torch.bfloat16}
+    rewards = [float(row["intrinsic_reward_mean"]) for row in run.metrics_log().rows()]
+    assert rewards[0] == 0.0 and 0 < rewards[1] < float("inf")
+
+
+def test_a_reward_option_precision_unlike_the_runs_is_refused(tmp_path):
+    config = tiny_config(tmp_path, method="rf", reward_options={"precision": "bfloat16"})
+    with pytest.raises(UserError, match="set it with --precision"):
+        config.validate()
+    assert tiny_config(tmp_path, method="icm").resolved().reward_options["precision"] == "float32"
 
 
 def test_bfloat16_on_a_cpu_without_bfloat16_instructions_warns(tmp_path):

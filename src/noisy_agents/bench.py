@@ -276,7 +276,7 @@ def run_benchmarks(
 ) -> str:
     """Measure everything and return it as one markdown table (it reads as text too).
 
-    ``precision`` is that of this project's policies (``TrainConfig.precision``); SB3's PPO
+    ``precision`` is that of this project's networks (``TrainConfig.precision``); SB3's PPO
     trains in float32, as it always does.
 
     With ``repeats > 1`` the training runs go round ``repeats`` times, SB3 and ``ppo`` next to
@@ -326,7 +326,7 @@ def run_benchmarks(
     header = [
         f"Measured {time.strftime('%Y-%m-%d %H:%M')} on {machine_description(device)}. "
         f"Training: median over updates {WARMUP_UPDATES + 1}-{updates} of each run, "
-        f"median of {repeats} round(s); this project's policies in {precision}.",
+        f"median of {repeats} round(s); this project's networks in {precision}.",
         "",
         "| what | measured | ratio |",
         "|---|---|---|",

@@ -421,7 +421,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
     bench.add_argument("--torch-threads", type=int, default=0, help="0: one per core")
     bench.add_argument(
-        "--precision", choices=PRECISIONS, default="float32", help="of this project's policies"
+        "--precision", choices=PRECISIONS, default="float32", help="of this project's networks"
     )
     bench.add_argument("--out", type=file_path, help="also write the table (markdown) to this file")
     bench.set_defaults(run=run_bench)

@@ -28,7 +28,8 @@ RUNTIME_KEYS = (
     "vectorization",
     "keep_checkpoints",
 )
-#: What the policy's torso computes in: float32, or bfloat16 (mixed precision, see ActorCritic).
+#: What a run's networks compute in: float32, or bfloat16 (mixed precision: see ActorCritic and
+#: the reward modules' ``precision`` option).
 PRECISIONS = ("float32", "bfloat16")
 #: Fields that take a positive integer.
 POSITIVE_INTS = (
@@ -99,7 +100,7 @@ class TrainConfig:
     keep_checkpoints: int = knob(5, "periodic checkpoints kept, the newest (0: all)")
     device: str = knob("auto", "auto, cpu or cuda")
     precision: str = knob(
-        "float32", "the policy's torso in float32, or bfloat16 (mixed; fast with AMX or a GPU)"
+        "float32", "the networks in float32, or bfloat16 (mixed; fast with AMX or a GPU)"
     )
     torch_threads: int = knob(0, "torch threads, and env shards (0: one per core)")
     progress: bool = knob(True, "draw a progress bar")
@@ -152,6 +153,12 @@ class TrainConfig:
             raise UserError(f"--device must be auto, cpu or cuda, got '{self.device}'")
         if self.precision not in PRECISIONS:
             raise UserError(f"--precision must be float32 or bfloat16, got '{self.precision}'")
+        chosen = self.reward_options.get("precision", self.precision)
+        if chosen != self.precision:
+            raise UserError(
+                f"reward option precision={chosen} differs from --precision {self.precision}: "
+                "a run's networks share one precision, set it with --precision"
+            )
         check_torch_threads(self.torch_threads)
         if self.run_dir is not None and not str(self.run_dir).strip():
             raise UserError("--run-dir must name a directory, got ''")
@@ -178,7 +185,12 @@ class TrainConfig:
         from noisy_agents.envs import resolved_env_options
         from noisy_agents.rewards import reward_class
 
-        options = reward_class(self.method).Options.parse(self.method, self.reward_options)
+        Options = reward_class(self.method).Options
+        overrides = dict(self.reward_options)
+        if "precision" in Options.defaults():
+            # The reward module's networks compute in the run's precision, as its policy does.
+            overrides["precision"] = self.precision
+        options = Options.parse(self.method, overrides)
         # Through JSON, so that tuples compare equal to what a saved config.json reads back.
         filled = json.loads(
             json.dumps(

@@ -7,7 +7,7 @@ from torch import nn
 from torch.distributions import Categorical
 
 from noisy_agents.config import PRECISIONS
-from noisy_agents.nn import conv_input, orthogonal_init_
+from noisy_agents.nn import autocast, conv_input, orthogonal_init_
 
 
 class ActorCritic(nn.Module):
@@ -51,11 +51,9 @@ class ActorCritic(nn.Module):
     def features(self, images: torch.Tensor) -> torch.Tensor:
         """The torso's 512 features of images ``(N, C, 84, 84)``, in float32 (or the default
         float dtype) whatever the precision."""
-        if self.precision == "float32":
-            return self.torso(conv_input(images))
-        with torch.autocast(images.device.type, dtype=torch.bfloat16):
+        with autocast(images.device, self.precision):
             hidden = self.torso(conv_input(images))
-        return hidden.float()
+        return hidden.float() if hidden.dtype == torch.bfloat16 else hidden
 
     def values(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
         """Each value head's estimate, ``(N,)`` by head name."""

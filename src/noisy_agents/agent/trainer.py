@@ -35,6 +35,7 @@ from noisy_agents.envs import (
 )
 from noisy_agents.envs.replay import is_record
 from noisy_agents.errors import UserError
+from noisy_agents.nn import FRAME_DTYPES
 from noisy_agents.rewards import EnvSpec, Transitions, make_reward, reward_class
 from noisy_agents.runs import RunDirectory
 
@@ -150,7 +151,7 @@ class Trainer:
         spec = EnvSpec.of(self.envs)
         self.spec = spec
         self.reward = make_reward(
-            config.method, spec, self.device, config.seed, **config.reward_options
+            config.method, spec, self.device, config.seed, **self.config.reward_options
         )
         self.streams = value_streams(config)
         self.policy = make_policy(config, spec.num_actions).to(self.device)
@@ -385,9 +386,7 @@ class Trainer:
             advantages += stream.advantage_coef * adv
             returns[stream.head] = ret.reshape(-1).to(self.device)
             fit[f"explained_variance_{stream.head}"] = explained_variance(values[stream.head], ret)
-        frames = batch.frames(self.device)
-        if self.config.precision == "bfloat16":
-            frames = frames.to(torch.bfloat16)
+        frames = batch.frames(self.device, FRAME_DTYPES[self.config.precision])
         losses = ppo_update(
             self.policy,
             self.optimizer,

@@ -7,9 +7,12 @@ docstrings say why there are two).
 """
 
 from noisy_agents.nn.layers import (
+    FRAME_DTYPES,
     ConvEncoder,
     FloatFrames,
     TFLeakyReLU,
+    autocast,
+    channels_last_float,
     conv_input,
     glorot_init_,
     orthogonal_init_,
@@ -17,11 +20,14 @@ from noisy_agents.nn.layers import (
 from noisy_agents.nn.statistics import RunningMeanStd, RunningStandardizer
 
 __all__ = [
+    "FRAME_DTYPES",
     "ConvEncoder",
     "FloatFrames",
     "RunningMeanStd",
     "RunningStandardizer",
     "TFLeakyReLU",
+    "autocast",
+    "channels_last_float",
     "conv_input",
     "glorot_init_",
     "orthogonal_init_",

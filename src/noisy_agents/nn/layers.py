@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
+from contextlib import AbstractContextManager
 from typing import TypeVar
 
 import torch
@@ -22,11 +23,32 @@ def conv_input(images: torch.Tensor) -> torch.Tensor:
     faster forward-and-backward on channels-last input (``benchmarks/bench_update.py``); the
     values, and so the maths, are the same.
     """
-    dtype = images.dtype if images.is_floating_point() else torch.get_default_dtype()
-    converted = images.to(dtype=dtype, memory_format=torch.channels_last)
-    if images.dtype == torch.uint8:
-        converted = converted.div_(255.0)  # ``to`` made a copy: dividing in place is safe
-    return converted
+    if images.is_floating_point():
+        return images.contiguous(memory_format=torch.channels_last)
+    converted = channels_last_float(images, torch.get_default_dtype())
+    # A copy: dividing in place is safe.
+    return converted.div_(255.0) if images.dtype == torch.uint8 else converted
+
+
+def channels_last_float(images: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
+    """A copy of integer images ``(N, C, H, W)`` in float ``dtype`` and channels-last memory.
+
+    Transposed first, then converted: the transposing copy then moves one byte per value
+    instead of four (1,032 uint8 frames: 52 -> 40 ms, the same values).
+    """
+    return images.contiguous(memory_format=torch.channels_last).to(dtype)
+
+
+#: The dtype a network under :func:`autocast` reads its frames in, by precision (None: torch's
+#: default float dtype); frames already in it need no cast in every minibatch.
+FRAME_DTYPES: dict[str, torch.dtype | None] = {"float32": None, "bfloat16": torch.bfloat16}
+
+
+def autocast(device: torch.device, precision: str) -> AbstractContextManager:
+    """Where a network runs in ``precision``: bfloat16 autocast (convolutions and matrix
+    products in bfloat16, on AMX tiles or a GPU's tensor cores; weights, gradients and losses
+    stay float32), or nothing for float32."""
+    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=precision == "bfloat16")
 
 
 class FloatFrames:
@@ -46,9 +68,12 @@ class FloatFrames:
     def __len__(self) -> int:
         return self._rows_last.shape[0]
 
-    def to(self, dtype: torch.dtype) -> FloatFrames:
+    def to(self, dtype: torch.dtype | None) -> FloatFrames:
         """These frames in ``dtype`` (bfloat16 for a mixed-precision model, whose minibatches
-        then gather half the bytes and need no cast): one cast, not a second conversion."""
+        then gather half the bytes and need no cast): one cast, not a second conversion.
+        ``None``: these frames, as they are."""
+        if dtype is None:
+            return self
         converted = FloatFrames.__new__(FloatFrames)
         converted.device = self.device
         converted._rows_last = self._rows_last.to(dtype)

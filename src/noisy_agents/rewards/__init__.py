@@ -10,6 +10,7 @@ from noisy_agents.rewards import (  # noqa: F401
     sound_regression,
 )
 from noisy_agents.rewards.base import EnvSpec, IntrinsicReward, NoIntrinsicReward, Transitions
+from noisy_agents.rewards.random_rollouts import random_transitions
 from noisy_agents.rewards.registry import (
     REWARDS,
     check_reward_options,
@@ -27,6 +28,7 @@ __all__ = [
     "Transitions",
     "check_reward_options",
     "make_reward",
+    "random_transitions",
     "register",
     "reward_class",
     "reward_options",

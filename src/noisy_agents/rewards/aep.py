@@ -31,9 +31,9 @@ from typing_extensions import override
 
 from noisy_agents.audio import SOUND_FEATURES
 from noisy_agents.errors import UserError
-from noisy_agents.nn import ConvEncoder, RunningStandardizer
+from noisy_agents.nn import FRAME_DTYPES, ConvEncoder, RunningStandardizer, autocast
 from noisy_agents.rewards.base import EnvSpec, IntrinsicReward, Transitions
-from noisy_agents.rewards.options import RewardOptions, option
+from noisy_agents.rewards.options import NetworkOptions, option
 from noisy_agents.rewards.registry import register
 from noisy_agents.rewards.sound import BatchSoundFeatures
 
@@ -240,7 +240,7 @@ class OnlineSoundClusters:
 
 
 @dataclass(frozen=True)
-class AEPOptions(RewardOptions):
+class AEPOptions(NetworkOptions):
     """AEP's options; how the defaults were chosen is in ``docs/aep.md``."""
 
     collect_steps: int = option(10_000, "phase-1 budget in agent steps (the paper: about 10K)")
@@ -259,6 +259,7 @@ class AEPOptions(RewardOptions):
 
     @override
     def check(self) -> None:
+        super().check()
         counts = (
             "collect_steps",
             "patience_steps",
@@ -338,10 +339,10 @@ class AuditoryEventPrediction(IntrinsicReward):
             return torch.from_numpy(novelty)
         targets = self._targets(features)
         batch.derived["aep/targets"] = targets
-        with torch.no_grad():
-            outputs = self.classifier(
-                batch.frames(self.device).all(), batch.actions.to(self.device)
-            )
+        frames = batch.frames(self.device, FRAME_DTYPES[self.options.precision])
+        with torch.no_grad(), autocast(self.device, self.options.precision):
+            outputs = self.classifier(frames.all(), batch.actions.to(self.device))
+        outputs = outputs.float()
         errors = self._errors(outputs, targets.to(self.device)).cpu()
         self._last = self._rollout_metrics(batch, outputs.cpu(), targets)
         return errors
@@ -355,13 +356,15 @@ class AuditoryEventPrediction(IntrinsicReward):
         targets = batch.derived.get("aep/targets")
         if targets is None:  # compute saw this batch in pieces (a per-step loop): label it now
             targets = self._targets(self.sound_features(batch))
+        frames = batch.frames(self.device, FRAME_DTYPES[self.options.precision])
         losses = []
         for _ in range(self.options.epochs):
             for index in batch.minibatches(len(batch) // self.options.minibatches, self.generator):
-                outputs = self.classifier(
-                    batch.frames(self.device).rows(index), batch.actions[index].to(self.device)
-                )
-                loss = self._errors(outputs, targets[index].to(self.device)).mean()
+                with autocast(self.device, self.options.precision):
+                    outputs = self.classifier(
+                        frames.rows(index), batch.actions[index].to(self.device)
+                    )
+                loss = self._errors(outputs.float(), targets[index].to(self.device)).mean()
                 self.optimizer.zero_grad()
                 loss.backward()
                 self.optimizer.step()

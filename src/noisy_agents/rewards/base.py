@@ -73,12 +73,15 @@ class Transitions:
     def __len__(self) -> int:
         return self.actions.shape[0]
 
-    def frames(self, device: torch.device) -> FloatFrames:
+    def frames(self, device: torch.device, dtype: torch.dtype | None = None) -> FloatFrames:
         """``observations`` as float frames on ``device``, converted once for every reader of
-        the batch (the reward module's passes and the PPO update)."""
-        key = str(device)
+        the batch (the reward module's passes and the PPO update); in ``dtype`` (bfloat16 for
+        mixed-precision networks) if given, cast once from the float32 ones."""
+        if str(device) not in self._frames:
+            self._frames[str(device)] = FloatFrames(self.observations, device)
+        key = f"{device}/{dtype}"
         if key not in self._frames:
-            self._frames[key] = FloatFrames(self.observations, device)
+            self._frames[key] = self._frames[str(device)].to(dtype)
         return self._frames[key]
 
     def minibatches(self, batch_size: int, generator: torch.Generator) -> list[torch.Tensor]:

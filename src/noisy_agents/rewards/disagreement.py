@@ -53,7 +53,7 @@ class Disagreement(FeatureDynamicsReward):
 
     def _rewards(self, batch: Transitions, rows: torch.Tensor) -> torch.Tensor:
         inputs, _, _ = self._encode(batch, rows)
-        predictions = self._predictions(inputs, self._to_device(batch.actions, rows))
+        predictions = self._predictions(inputs, self._to_device(batch.actions, rows)).float()
         # The ensemble's (population) variance, mean over features, written out: torch's var
         # over the leading dim of (5, 512, 512) runs a strided Welford pass 40x slower.
         deviations = predictions - predictions.mean(0)

@@ -8,6 +8,9 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from typing_extensions import override
+
+from noisy_agents.config import PRECISIONS
 from noisy_agents.errors import UserError
 
 #: How an option's type reads in an error line.
@@ -78,3 +81,22 @@ class RewardOptions:
             if isinstance(value, float) and not math.isfinite(value):
                 raise UserError(f"option {key} of method '{method}' must be finite, got {value}")
         return cls(**values)
+
+
+@dataclass(frozen=True)
+class NetworkOptions(RewardOptions):
+    """Options of the methods that train networks: what those networks compute in."""
+
+    precision: str = option(
+        "float32",
+        "float32, or bfloat16: convolutions and matrix products under bfloat16 autocast "
+        "(losses, rewards and weights float32); a run's --precision sets it",
+    )
+
+    @override
+    def check(self) -> None:
+        super().check()
+        if self.precision not in PRECISIONS:
+            raise UserError(
+                f"precision must be one of {', '.join(PRECISIONS)}, got '{self.precision}'"
+            )

@@ -19,9 +19,9 @@ from torch import nn
 from typing_extensions import override
 
 from noisy_agents.errors import UserError
-from noisy_agents.nn import RunningMeanStd, RunningStandardizer
+from noisy_agents.nn import RunningMeanStd, RunningStandardizer, autocast
 from noisy_agents.rewards.base import EnvSpec, IntrinsicReward, Transitions
-from noisy_agents.rewards.options import RewardOptions, option
+from noisy_agents.rewards.options import NetworkOptions, option
 from noisy_agents.rewards.sound import BatchSoundFeatures
 
 #: Agent steps of random actions that fit the baselines' statistics before their rewards count:
@@ -50,7 +50,7 @@ def mean_or_zero(losses: torch.Tensor) -> torch.Tensor:
 
 
 @dataclass(frozen=True)
-class PredictionOptions(RewardOptions):
+class PredictionOptions(NetworkOptions):
     """What every baseline trains with."""
 
     learning_rate: float = option(1e-4, "Adam step (both reference codes)")
@@ -60,6 +60,7 @@ class PredictionOptions(RewardOptions):
 
     @override
     def check(self) -> None:
+        super().check()
         for name in ("epochs", "minibatches", "init_steps"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
@@ -160,7 +161,7 @@ class PredictionReward(IntrinsicReward):
     def compute(self, batch: Transitions) -> torch.Tensor:
         if self.warming_up:
             return torch.zeros(len(batch))
-        with torch.no_grad():
+        with torch.no_grad(), autocast(self.device, self.options.precision):
             chunks = [
                 self._rewards(batch, rows) for rows in torch.arange(len(batch)).split(REWARD_CHUNK)
             ]
@@ -182,7 +183,8 @@ class PredictionReward(IntrinsicReward):
                 else batch.minibatches(batch_size, self.generator)
             )
             for rows in minibatches:
-                losses = self._losses(batch, rows)
+                with autocast(self.device, self.options.precision):
+                    losses = self._losses(batch, rows)
                 self.optimizer.zero_grad(set_to_none=True)
                 sum(losses.values()).backward()
                 self.optimizer.step()

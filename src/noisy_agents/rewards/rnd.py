@@ -115,8 +115,8 @@ class RND(PredictionReward):
 
     def _rewards(self, batch: Transitions, rows: torch.Tensor) -> torch.Tensor:
         frames, sound = self._inputs(batch, rows)
-        target = self.networks["target"](frames, sound)
-        return (self.networks["predictor"](frames, sound) - target).square().mean(1)
+        target = self.networks["target"](frames, sound).float()
+        return (self.networks["predictor"](frames, sound).float() - target).square().mean(1)
 
     @override
     def update(self, batch: Transitions) -> dict[str, float]:
@@ -145,7 +145,7 @@ class RND(PredictionReward):
         on_device = rows.to(frames.device)
         sound = self._sound(batch, rows) if self.uses_sound else None
         prediction = self.networks["predictor"](frames.index_select(0, on_device), sound)
-        errors = (prediction - targets.index_select(0, on_device)).square().mean(1)
+        errors = (prediction.float() - targets.index_select(0, on_device).float()).square().mean(1)
         return {"predictor_loss": mean_or_zero(errors)}
 
 

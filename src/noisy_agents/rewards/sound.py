@@ -45,5 +45,8 @@ class BatchSoundFeatures:
         """Float32 ``(N, dim)`` features of each transition's clip."""
         if self._key not in batch.derived:
             clips = getattr(batch, self.clips).to(self.device, non_blocking=True)
-            batch.derived[self._key] = self.extractor.features(clips).cpu()
+            # Float32 even inside a bfloat16 network's autocast: the filterbank's products in
+            # bfloat16 would change the textures, which cluster and label the events.
+            with torch.autocast(self.device.type, enabled=False):
+                batch.derived[self._key] = self.extractor.features(clips).cpu()
         return batch.derived[self._key]
