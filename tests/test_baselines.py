@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from noisy_agents.errors import UserError
+from noisy_agents.nn import EnsembleLinear
 from noisy_agents.rewards import (
     REWARDS,
     EnvSpec,
@@ -217,6 +218,61 @@ class PlainAdam:
         self.optimizer = torch.optim.Adam(trainable, lr=self.options.learning_rate)
 
 
+class SeparateForwardModel(torch.nn.Module):
+    """Large-scale curiosity's forward model as a model of its own, of ``nn.Linear`` layers: an
+    ensemble's members, as they ran before the batched ensemble (and as their checkpoints are
+    laid out)."""
+
+    def __init__(self, in_dim: int, num_actions: int, out_dim: int, hidden_dim: int) -> None:
+        super().__init__()
+        self.num_actions = num_actions
+        width = hidden_dim + num_actions
+        self.inp = torch.nn.Linear(in_dim + num_actions, hidden_dim)
+        self.blocks = torch.nn.ModuleList(
+            torch.nn.ModuleList([torch.nn.Linear(width, hidden_dim) for _ in range(2)])
+            for _ in range(4)
+        )
+        self.out = torch.nn.Linear(width, out_dim)
+
+    def forward(self, x, actions):
+        a = torch.nn.functional.one_hot(actions, self.num_actions).to(x.dtype)
+        activation = torch.nn.LeakyReLU(0.2)
+        h = activation(self.inp(torch.cat([x, a], 1)))
+        for first, second in self.blocks:
+            h = h + second(torch.cat([activation(first(torch.cat([h, a], 1))), a], 1))
+        return self.out(torch.cat([h, a], 1))
+
+
+class SeparateModels:
+    """The forward models as separate models run one after another, starting from the batched
+    module's weights."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        batched = self.networks["dynamics"]
+        sizes = (
+            batched.inp.in_features - batched.num_actions,
+            batched.num_actions,
+            batched.out.out_features,
+            batched.inp.out_features,
+        )
+        models = torch.nn.ModuleList(
+            SeparateForwardModel(*sizes) for _ in range(self.ensemble_size)
+        )
+        with torch.no_grad():
+            for m, model in enumerate(models):
+                for name, parameter in model.named_parameters():
+                    member = batched.get_parameter(name)[m]
+                    parameter.copy_(member.T if name.endswith("weight") else member)
+        self._setup(
+            {**self.networks, "dynamics": models},
+            fixed=() if self.learns_features else ("encoder",),
+        )
+
+    def _predictions(self, inputs, actions):
+        return torch.stack([model(inputs, actions) for model in self.networks["dynamics"]])
+
+
 class StraightforwardRND(PlainAdam, REWARDS["rnd"]):
     """RND running its target on every minibatch, as written before the cache."""
 
@@ -227,7 +283,7 @@ class StraightforwardRND(PlainAdam, REWARDS["rnd"]):
         return {"predictor_loss": errors.mean()}
 
 
-class StraightforwardRF(PlainAdam, REWARDS["rf"]):
+class StraightforwardRF(PlainAdam, SeparateModels, REWARDS["rf"]):
     """RF encoding every next observation, as written before the reuse of the next row's."""
 
     def _fixed_features(self, batch):
@@ -240,7 +296,7 @@ class StraightforwardRF(PlainAdam, REWARDS["rf"]):
         return batch.derived[key]
 
 
-class StraightforwardICM(PlainAdam, REWARDS["icm"]):
+class StraightforwardICM(PlainAdam, SeparateModels, REWARDS["icm"]):
     """ICM encoding s_t and s_{t+1} of every row, as written before the reuse (on the same
     env-contiguous minibatches)."""
 
@@ -249,9 +305,10 @@ class StraightforwardICM(PlainAdam, REWARDS["icm"]):
         return self._features(frames).chunk(2)
 
 
-class StraightforwardDisagreement(PlainAdam, REWARDS["disagreement"]):
-    """Disagreement rewarding with torch's variance across the ensemble, and training each model
-    on every row with the dropped rows' losses masked to zero, as the reference."""
+class SeparateDisagreement(SeparateModels, REWARDS["disagreement"]):
+    """Disagreement's models one after another, rewarding with torch's variance across the
+    ensemble, and training each model on every row with the dropped rows' losses masked to
+    zero, as the reference."""
 
     def _losses(self, batch, rows):
         inputs, _, next_features = self._encode(batch, rows)
@@ -266,6 +323,10 @@ class StraightforwardDisagreement(PlainAdam, REWARDS["disagreement"]):
         inputs, _, _ = self._encode(batch, rows)
         predictions = self._predictions(inputs, self._to_device(batch.actions, rows))
         return predictions.var(0, unbiased=False).mean(-1)
+
+
+class StraightforwardDisagreement(PlainAdam, SeparateDisagreement):
+    """The reference's Disagreement, stepped by torch's default Adam."""
 
 
 @pytest.mark.parametrize(
@@ -284,17 +345,39 @@ def test_optimised_modules_train_as_the_straightforward_ones(name, reference):
     batch, spec = random_transitions("Frostbite", 24, num_envs=3, max_episode_steps=10)
     modules = [small(name, 0, spec), reference(spec, CPU, 0, **SMALL, feature_dim=32)]
     before = [p.detach().clone() for p in modules[0].networks.parameters()]
+    assert_same_weights(*modules)
     for module in modules:
         module.update(batch)  # warm-up
         module.update(batch)
     fresh = [Transitions(*(getattr(batch, f) for f in FIELDS)) for _ in modules]
     rewards = [module.compute(b) for module, b in zip(modules, fresh, strict=True)]
     torch.testing.assert_close(rewards[0], rewards[1], rtol=1e-5, atol=1e-7)
-    pairs = list(zip(*(m.networks.parameters() for m in modules), strict=True))
-    for p, q in pairs:
-        torch.testing.assert_close(p, q, rtol=1e-5, atol=1e-6)
-    moved = max((p - b).abs().max().item() for (p, _), b in zip(pairs, before, strict=True))
+    assert_same_weights(*modules)
+    after = modules[0].networks.parameters()
+    moved = max((p - b).abs().max().item() for p, b in zip(after, before, strict=True))
     assert moved > 1e-4
+
+
+def stacked_weights(module: IntrinsicReward) -> dict[str, torch.Tensor]:
+    """A module's weights, separate forward models' stacked as the batched ones are."""
+    weights, separate = {}, {}
+    for name, parameter in module.networks.named_parameters():
+        parts = name.split(".")
+        if parts[0] == "dynamics" and parts[1].isdigit():
+            name = ".".join([parts[0], *parts[2:]])
+            member = parameter.T if name.endswith("weight") else parameter
+            separate.setdefault(name, []).append(member)
+        else:
+            weights[name] = parameter
+    return {**weights, **{name: torch.stack(members) for name, members in separate.items()}}
+
+
+def assert_same_weights(module: IntrinsicReward, other: IntrinsicReward) -> None:
+    """Up to float32 rounding: 1e-6, a thousandth of one Adam step here."""
+    weights, others = stacked_weights(module), stacked_weights(other)
+    assert weights.keys() == others.keys()
+    for name, weight in weights.items():
+        torch.testing.assert_close(weight, others[name], rtol=1e-5, atol=1e-6)
 
 
 FIELDS = (
@@ -332,7 +415,7 @@ def test_bfloat16_modules_reward_as_float32_ones_do(name: str) -> None:
     }
     computed = []
     for layer in modules["bfloat16"].networks.modules():
-        if isinstance(layer, torch.nn.Linear | torch.nn.Conv2d):
+        if isinstance(layer, torch.nn.Linear | torch.nn.Conv2d | EnsembleLinear):
             layer.register_forward_hook(lambda _, __, out: computed.append(out.dtype))
     for module in modules.values():
         module.update(batch)  # warm-up
@@ -372,3 +455,34 @@ def test_checkpoints_of_the_unfused_optimiser_load_fused() -> None:
     assert metrics[0].keys() == metrics[1].keys()
     for key, value in metrics[0].items():
         assert value == pytest.approx(metrics[1][key], rel=1e-5)
+
+
+@pytest.mark.parametrize(
+    ("name", "separate"),
+    [
+        ("icm", type("SeparateICM", (SeparateModels, REWARDS["icm"]), {})),
+        ("disagreement", SeparateDisagreement),
+    ],
+)
+def test_checkpoints_of_separate_forward_models_load_batched(name, separate) -> None:
+    """A checkpoint from before the batched ensemble (each forward model its own ``nn.Linear``
+    layers, ICM's encoder and inverse model around them) goes on training as the module that
+    wrote it would have: same losses, same weights, same rewards."""
+    batch, spec = random_transitions("Frostbite", 24, num_envs=3, max_episode_steps=10)
+    old = separate(spec, CPU, 0, **SMALL, feature_dim=32)
+    old.update(batch)  # warm-up
+    old.update(batch)
+    buffer = io.BytesIO()
+    torch.save(old.state_dict(), buffer)
+    buffer.seek(0)
+    restored = small(name, 1, spec)
+    restored.load_state_dict(torch.load(buffer, weights_only=True))
+    assert_same_weights(restored, old)
+    metrics = [module.update(batch) for module in (restored, old)]
+    for key, value in metrics[0].items():
+        assert value == pytest.approx(metrics[1][key], rel=1e-5)
+    assert_same_weights(restored, old)
+    fresh = [Transitions(*(getattr(batch, f) for f in FIELDS)) for _ in range(2)]
+    torch.testing.assert_close(
+        restored.compute(fresh[0]), old.compute(fresh[1]), rtol=1e-5, atol=1e-7
+    )

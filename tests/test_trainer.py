@@ -334,7 +334,7 @@ def test_a_bfloat16_run_computes_its_reward_networks_in_bfloat16_too(tmp_path):
     trainer = Trainer(config, run)
     assert trainer.reward.options.precision == "bfloat16"
     computed = []
-    trainer.reward.networks["dynamics"][0].out.register_forward_hook(
+    trainer.reward.networks["dynamics"].out.register_forward_hook(
         lambda _, __, out: computed.append(out.dtype)
     )
     trainer.train()

@@ -1,14 +1,15 @@
 """Layers and statistics shared by the policy (``agent/``) and the reward modules (``rewards/``).
 
-:mod:`~noisy_agents.nn.layers`: frames as convolution input, the conv encoder, the reference
-codes' activation and initialisations. :mod:`~noisy_agents.nn.statistics`: the two running
-mean/std estimators, one for frames on the device and one for feature vectors on the CPU (their
-docstrings say why there are two).
+:mod:`~noisy_agents.nn.layers`: frames as convolution input, the conv encoder, an ensemble of
+linear layers in one product, the reference codes' activation and initialisations.
+:mod:`~noisy_agents.nn.statistics`: the two running mean/std estimators, one for frames on the
+device and one for feature vectors on the CPU (their docstrings say why there are two).
 """
 
 from noisy_agents.nn.layers import (
     FRAME_DTYPES,
     ConvEncoder,
+    EnsembleLinear,
     FloatFrames,
     TFLeakyReLU,
     autocast,
@@ -22,6 +23,7 @@ from noisy_agents.nn.statistics import RunningMeanStd, RunningStandardizer
 __all__ = [
     "FRAME_DTYPES",
     "ConvEncoder",
+    "EnsembleLinear",
     "FloatFrames",
     "RunningMeanStd",
     "RunningStandardizer",

@@ -1,5 +1,5 @@
-"""Frames as convolution input, the conv encoder, and the reference codes' activation and
-initialisations."""
+"""Frames as convolution input, the conv encoder, an ensemble of linear layers in one product, and
+the reference codes' activation and initialisations."""
 
 from __future__ import annotations
 
@@ -123,6 +123,45 @@ class ConvEncoder(nn.Module):
         return self.net(conv_input(images))
 
 
+class EnsembleLinear(nn.Module):
+    """``ensemble_size`` independent linear layers computed as one batched product.
+
+    Input ``(ensemble_size, N, in_features)``, or ``(N, in_features)`` that every member reads;
+    output ``(ensemble_size, N, out_features)``. Member ``m`` computes ``x[m] @ weight[m] +
+    bias[m]``: the weights are stored ``(ensemble_size, in_features, out_features)``, the
+    product's layout, and each member starts as an ``nn.Linear`` would. One ``baddbmm`` instead
+    of one product per member: under bfloat16 autocast one weight cast and one oneDNN primitive
+    per layer, on a GPU one kernel (``BENCHMARKS.md``).
+    """
+
+    def __init__(self, ensemble_size: int, in_features: int, out_features: int) -> None:
+        super().__init__()
+        self.in_features, self.out_features = in_features, out_features
+        self.weight = nn.Parameter(torch.empty(ensemble_size, in_features, out_features))
+        self.bias = nn.Parameter(torch.empty(ensemble_size, out_features))
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        """Each member's weights and bias drawn as ``nn.Linear``'s defaults."""
+        bound = 1 / math.sqrt(self.in_features)
+        for member in range(len(self.weight)):
+            # The transposed view has nn.Linear's (out, in) shape, so its fans are Linear's.
+            nn.init.kaiming_uniform_(self.weight[member].T, a=math.sqrt(5))
+        nn.init.uniform_(self.bias, -bound, bound)
+
+    @override
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        members = x.expand(len(self.weight), *x.shape[-2:])
+        return torch.baddbmm(self.bias.unsqueeze(1), members, self.weight)
+
+    @override
+    def extra_repr(self) -> str:
+        return (
+            f"ensemble_size={len(self.weight)}, in_features={self.in_features}, "
+            f"out_features={self.out_features}"
+        )
+
+
 class TFLeakyReLU(nn.LeakyReLU):
     """``tf.nn.leaky_relu``, the reference code's activation: slope 0.2, not PyTorch's 0.01."""
 
@@ -143,6 +182,12 @@ def glorot_init_(module: ModuleT) -> ModuleT:
     for layer in _weighted_layers(module):
         nn.init.xavier_uniform_(layer.weight)
         nn.init.zeros_(layer.bias)
+    for layer in module.modules():
+        if isinstance(layer, EnsembleLinear):
+            for member in range(len(layer.weight)):
+                # Glorot's bound is symmetric in the fans: either layout's is nn.Linear's.
+                nn.init.xavier_uniform_(layer.weight[member])
+            nn.init.zeros_(layer.bias)
     return module
 
 

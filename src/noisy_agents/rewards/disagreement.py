@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -12,8 +13,11 @@ from noisy_agents.errors import UserError
 from noisy_agents.rewards.base import Transitions
 from noisy_agents.rewards.feature_dynamics import FeatureDynamicsReward, FeatureOptions
 from noisy_agents.rewards.options import option
-from noisy_agents.rewards.prediction import kept_rows, mean_or_zero
+from noisy_agents.rewards.prediction import kept
 from noisy_agents.rewards.registry import register
+
+#: The forward models' batched minibatches have a multiple of this many rows.
+ROW_MULTIPLE = 32
 
 
 @dataclass(frozen=True)
@@ -62,17 +66,35 @@ class Disagreement(FeatureDynamicsReward):
     def _losses(self, batch: Transitions, rows: torch.Tensor) -> dict[str, torch.Tensor]:
         inputs, _, next_features = self._encode(batch, rows)
         actions = self._to_device(batch.actions, rows)
-        every_row = torch.arange(len(rows))
-        losses = []
-        for model in self.networks["dynamics"]:
-            kept = kept_rows(every_row, self.options.bootstrap_keep, self.generator)
-            kept = kept.to(inputs.device)
-            prediction = model(inputs.index_select(0, kept), actions.index_select(0, kept))
-            target = next_features.index_select(0, kept)
-            losses.append(mean_or_zero(self._errors(prediction[None], target)[0]))
+        order, trained = self._bootstrap_rows(len(rows))
+        index = order.flatten().to(inputs.device)
+
+        def per_model(tensor: torch.Tensor) -> torch.Tensor:
+            return tensor.index_select(0, index).view(*order.shape, *tensor.shape[1:])
+
+        predictions = self._predictions(per_model(inputs), per_model(actions))
+        errors = self._errors(predictions, per_model(next_features))
+        trained = trained.to(errors)
+        losses = (errors * trained).sum(1) / trained.sum(1).clamp(min=1.0)
         # Summed, not averaged, over the ensemble, as the reference: each model's gradient is
         # then that of its own loss.
-        return {"forward_loss": torch.stack(losses).sum()}
+        return {"forward_loss": losses.sum()}
+
+    def _bootstrap_rows(self, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Each model's rows of an ``n``-row minibatch, ``(ensemble_size, m)``, and whether it
+        trains on each (bool, same shape).
+
+        A model trains on a Bernoulli(``bootstrap_keep``) subset of the rows. For one batched
+        product every model computes ``m`` rows, the largest subset's size rounded up to a
+        multiple of :data:`ROW_MULTIPLE` (at most ``n``): its own kept rows, then dropped ones,
+        masked out of its loss. The same gradients as computing each model's subset alone;
+        few shapes recur (one oneDNN primitive each); about a tenth more rows than the subsets.
+        """
+        kept_by_model = kept((self.ensemble_size, n), self.options.bootstrap_keep, self.generator)
+        largest = int(kept_by_model.sum(1).max())
+        m = min(n, math.ceil(largest / ROW_MULTIPLE) * ROW_MULTIPLE)
+        order = torch.argsort(~kept_by_model, dim=1, stable=True)[:, :m]
+        return order, kept_by_model.gather(1, order)
 
 
 @register("disagreement-sound")

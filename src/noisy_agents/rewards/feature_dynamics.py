@@ -21,6 +21,7 @@ from noisy_agents.errors import UserError
 from noisy_agents.nn import (
     FRAME_DTYPES,
     ConvEncoder,
+    EnsembleLinear,
     FloatFrames,
     RunningMeanStd,
     TFLeakyReLU,
@@ -57,30 +58,54 @@ class ResidualForwardModel(nn.Module):
 
     ``[x, a] -> 512``, four residual blocks ``h + W2[W1[h, a], a]``, then ``[h, a] -> out_dim``;
     every layer sees the one-hot action again, so the action cannot be washed out.
+    ``ensemble_size`` independent models (Disagreement's ensemble; one for ICM and RF) run as
+    one batched product per layer (:class:`~noisy_agents.nn.EnsembleLinear`).
     """
 
     def __init__(
-        self, in_dim: int, num_actions: int, out_dim: int, hidden_dim: int = 512, blocks: int = 4
+        self,
+        in_dim: int,
+        num_actions: int,
+        out_dim: int,
+        hidden_dim: int = 512,
+        blocks: int = 4,
+        ensemble_size: int = 1,
     ) -> None:
         super().__init__()
         self.num_actions = num_actions
+        self.ensemble_size = ensemble_size
         width = hidden_dim + num_actions
-        self.inp = nn.Linear(in_dim + num_actions, hidden_dim)
+        self.inp = EnsembleLinear(ensemble_size, in_dim + num_actions, hidden_dim)
         self.blocks = nn.ModuleList(
-            nn.ModuleList([nn.Linear(width, hidden_dim), nn.Linear(width, hidden_dim)])
+            nn.ModuleList(
+                [
+                    EnsembleLinear(ensemble_size, width, hidden_dim),
+                    EnsembleLinear(ensemble_size, width, hidden_dim),
+                ]
+            )
             for _ in range(blocks)
         )
-        self.out = nn.Linear(width, out_dim)
+        self.out = EnsembleLinear(ensemble_size, width, out_dim)
         self.activation = TFLeakyReLU()
 
     def forward(self, x: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """``x`` float ``(N, in_dim)``, ``actions`` int64 ``(N,)`` -> ``(N, out_dim)``."""
+        """Every model's prediction, ``(ensemble_size, N, out_dim)``, of inputs and actions all
+        models share (``x`` float ``(N, in_dim)``, ``actions`` int64 ``(N,)``) or each model's own
+        (``(ensemble_size, N, in_dim)`` and ``(ensemble_size, N)``)."""
         a = F.one_hot(actions, self.num_actions).to(x.dtype)
-        h = self.activation(self.inp(torch.cat([x, a], 1)))
+        h = self.activation(self.inp(torch.cat([x, a], -1)))
+        a = a.expand(self.ensemble_size, *a.shape[-2:])
         for first, second in self.blocks:
-            residual = self.activation(first(torch.cat([h, a], 1)))
-            h = h + second(torch.cat([residual, a], 1))
-        return self.out(torch.cat([h, a], 1))
+            residual = self.activation(first(torch.cat([h, a], -1)))
+            h = h + second(torch.cat([residual, a], -1))
+        return self.out(torch.cat([h, a], -1))
+
+    @staticmethod
+    def stacked(name: str, members: list[torch.Tensor]) -> torch.Tensor:
+        """The tensor ``name`` (say ``blocks.0.1.weight``) of this module, from the same tensor
+        of ``ensemble_size`` separate single models' ``nn.Linear`` layers (the layout of
+        checkpoints from before the batched ensemble; also their optimiser moments)."""
+        return torch.stack([m.T if name.endswith("weight") else m for m in members])
 
 
 class FeatureDynamicsReward(PredictionReward):
@@ -119,17 +144,71 @@ class FeatureDynamicsReward(PredictionReward):
         self.statistics["observations"] = RunningMeanStd(spec.observation_shape, device)
         with self.seeded():
             encoder = ConvEncoder(spec.observation_shape[0], feature_dim, activation=TFLeakyReLU)
-            dynamics = nn.ModuleList(
-                ResidualForwardModel(
-                    feature_dim + self.sound_dim, spec.num_actions, feature_dim, hidden_dim
-                )
-                for _ in range(self.ensemble_size)
+            dynamics = ResidualForwardModel(
+                feature_dim + self.sound_dim,
+                spec.num_actions,
+                feature_dim,
+                hidden_dim,
+                ensemble_size=self.ensemble_size,
             )
             networks = {"encoder": glorot_init_(encoder), "dynamics": glorot_init_(dynamics)}
             networks.update(self._feature_learners(feature_dim, hidden_dim))
         self._setup(networks, fixed=() if self.learns_features else ("encoder",))
         # Unique per module: two modules (say, two seeds) may score the same batch.
         self._cache_key = f"{type(self).__name__}/features/{next(_instances)}"
+
+    @override
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if "dynamics.0.inp.weight" in state["networks"]:
+            state = self._with_stacked_models(state)
+        super().load_state_dict(state)
+
+    def _with_stacked_models(self, state: dict[str, Any]) -> dict[str, Any]:
+        """A checkpoint from before the batched ensemble, whose ``dynamics`` were
+        ``ensemble_size`` separate models, in this module's layout: each layer's weights, biases
+        and Adam moments stacked over the models, the optimiser's entries renumbered."""
+        members = range(self.ensemble_size)
+        trainable = [name for name, p in self.networks.named_parameters() if p.requires_grad]
+        stacked = [name for name in trainable if name.startswith("dynamics.")]
+
+        def separate(name: str) -> list[str]:
+            """The separate models' names of tensor ``name``."""
+            if not name.startswith("dynamics."):
+                return [name]
+            return [name.replace("dynamics.", f"dynamics.{m}.", 1) for m in members]
+
+        def convert(name: str, tensors: list[torch.Tensor]) -> torch.Tensor:
+            if not name.startswith("dynamics."):
+                return tensors[0]
+            return ResidualForwardModel.stacked(name, tensors)
+
+        networks = {
+            name: convert(name, [state["networks"][old] for old in separate(name)])
+            for name in self.networks.state_dict()
+        }
+        # The separate models' parameters came model after model; the stacked ones come layer
+        # after layer, where the models' came.
+        first = trainable.index(stacked[0])
+        models = [separate(name)[m] for m in members for name in stacked]
+        old_order = [*trainable[:first], *models, *trainable[first + len(stacked) :]]
+        index = {name: i for i, name in enumerate(old_order)}
+        old_moments, moments = state["optimizer"]["state"], {}
+        for i, name in enumerate(trainable):
+            olds = [old_moments[index[old]] for old in separate(name) if index[old] in old_moments]
+            if olds:  # none in a checkpoint of the warm-up, before the first step
+                moments[i] = {
+                    key: olds[0][key] if key == "step" else convert(name, [o[key] for o in olds])
+                    for key in olds[0]
+                }
+        groups = [
+            {**group, "params": list(range(len(trainable)))}
+            for group in state["optimizer"]["param_groups"]
+        ]
+        return {
+            **state,
+            "networks": networks,
+            "optimizer": {"state": moments, "param_groups": groups},
+        }
 
     def _feature_learners(self, feature_dim: int, hidden_dim: int) -> dict[str, nn.Module]:
         """Networks whose losses train the encoder; none, so the features stay random."""
@@ -229,7 +308,7 @@ class FeatureDynamicsReward(PredictionReward):
 
     def _predictions(self, inputs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """Every forward model's prediction of the next features, ``(ensemble, n, feature_dim)``."""
-        return torch.stack([model(inputs, actions) for model in self.networks["dynamics"]])
+        return self.networks["dynamics"](inputs, actions)
 
     @staticmethod
     def _errors(predictions: torch.Tensor, next_features: torch.Tensor) -> torch.Tensor:

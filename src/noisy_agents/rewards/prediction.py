@@ -34,14 +34,19 @@ REWARD_CHUNK = 512
 CLIP = 5.0
 
 
-def kept_rows(rows: torch.Tensor, keep: float, generator: torch.Generator) -> torch.Tensor:
-    """A Bernoulli(``keep``) subset of ``rows`` (all of them, drawing nothing, when keep >= 1):
-    the reference codes train a model on part of each minibatch (RND, Disagreement) by zeroing
-    the other rows' losses; here those rows are not computed at all, which gives the same
-    gradients."""
+def kept(shape: int | tuple[int, ...], keep: float, generator: torch.Generator) -> torch.Tensor:
+    """A Bernoulli(``keep``) mask of rows, bool ``shape`` (all True, drawing nothing, when keep
+    >= 1): the reference codes train a model on part of each minibatch (RND, Disagreement) by
+    zeroing the other rows' losses."""
     if keep >= 1.0:
-        return rows
-    return rows[torch.rand(len(rows), generator=generator) < keep]
+        return torch.ones(shape, dtype=torch.bool)
+    return torch.rand(shape, generator=generator) < keep
+
+
+def kept_rows(rows: torch.Tensor, keep: float, generator: torch.Generator) -> torch.Tensor:
+    """The rows of ``rows`` that :func:`kept` keeps; the others are not computed at all, which
+    gives the same gradients as zeroing their losses."""
+    return rows if keep >= 1.0 else rows[kept(len(rows), keep, generator)]
 
 
 def mean_or_zero(losses: torch.Tensor) -> torch.Tensor:
