@@ -10,8 +10,8 @@ import pytest
 
 from noisy_agents.allocator import USER_SETTINGS, keep_freed_memory
 
-# Three PPO-sized forward+backward passes of the policy after a first one, in a fresh process
-# (the settings are process-wide); prints the page faults of the three.
+# Five PPO-sized forward+backward passes of the policy after two first ones, in a fresh process
+# (the settings are process-wide); prints the page faults of the five.
 MINIBATCHES = """
 import resource, sys, torch
 from noisy_agents.agent.networks import ActorCritic
@@ -26,8 +26,9 @@ def minibatch():
     _, log_prob, entropy, values = policy.act(frames, torch.zeros(256, dtype=torch.long))
     (log_prob.mean() + entropy.mean() + values["int"].square().mean()).backward()
 minibatch()
+minibatch()
 before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-for _ in range(3):
+for _ in range(5):
     minibatch()
 print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
 """
@@ -45,9 +46,11 @@ def page_faults(mode: str) -> int:
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc")
 def test_minibatches_reuse_freed_memory_instead_of_faulting_in_new_pages():
     default, tuned = page_faults("default"), page_faults("tuned")
-    # A pass's activations and gradients are about 13,000 pages (50 MB), faulted in again every
-    # pass by default (39,648 faults here); tuned, 2,592.
-    assert default > 3 * 8_000
+    # A pass's activations and gradients are about 13,000 pages (50 MB). By default glibc gives
+    # them back after some passes and not others (per pass, Intel Xeon: 0 or 3,200 or
+    # 13,000-22,000 faults; 21,000-83,000 over the five); tuned, the second pass on faults in
+    # nothing, but for an odd 3,200 (0-3,300 over the five).
+    assert default > 15_000
     assert tuned < default / 4
 
 
