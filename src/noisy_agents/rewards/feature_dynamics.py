@@ -100,13 +100,6 @@ class ResidualForwardModel(nn.Module):
             h = h + second(torch.cat([residual, a], -1))
         return self.out(torch.cat([h, a], -1))
 
-    @staticmethod
-    def stacked(name: str, members: list[torch.Tensor]) -> torch.Tensor:
-        """The tensor ``name`` (say ``blocks.0.1.weight``) of this module, from the same tensor
-        of ``ensemble_size`` separate single models' ``nn.Linear`` layers (the layout of
-        checkpoints from before the batched ensemble; also their optimiser moments)."""
-        return torch.stack([m.T if name.endswith("weight") else m for m in members])
-
 
 class FeatureDynamicsReward(PredictionReward):
     """Forward models in the feature space of a ConvEncoder, as in large-scale curiosity.
@@ -178,9 +171,11 @@ class FeatureDynamicsReward(PredictionReward):
             return [name.replace("dynamics.", f"dynamics.{m}.", 1) for m in members]
 
         def convert(name: str, tensors: list[torch.Tensor]) -> torch.Tensor:
+            """Tensor ``name`` from the separate models' (``nn.Linear`` weights are ``(out,
+            in)``, stacked ones ``(models, in, out)``); also their Adam moments."""
             if not name.startswith("dynamics."):
                 return tensors[0]
-            return ResidualForwardModel.stacked(name, tensors)
+            return torch.stack([t.T if name.endswith("weight") else t for t in tensors])
 
         networks = {
             name: convert(name, [state["networks"][old] for old in separate(name)])
