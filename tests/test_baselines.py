@@ -443,15 +443,27 @@ def test_checkpoints_of_the_unfused_optimiser_load_fused() -> None:
     module that wrote it would have."""
     batch, spec = random_transitions("Frostbite", 24, num_envs=3, max_episode_steps=10)
     old = StraightforwardRF(spec, CPU, 0, **SMALL, feature_dim=32)
+    restored = reloaded(old, "rf", spec, batch)
+    assert all(group["fused"] for group in restored.optimizer.param_groups)
+    assert_train_alike(restored, old, batch)
+
+
+def reloaded(old: IntrinsicReward, name: str, spec: EnvSpec, batch: Transitions) -> IntrinsicReward:
+    """``old`` past its warm-up and one update on ``batch``, and a module ``name`` of another
+    seed loading its checkpoint, saved and loaded as a file would be."""
     old.update(batch)  # warm-up
     old.update(batch)
     buffer = io.BytesIO()
     torch.save(old.state_dict(), buffer)
     buffer.seek(0)
-    restored = small("rf", 1, spec)
+    restored = small(name, 1, spec)
     restored.load_state_dict(torch.load(buffer, weights_only=True))
-    assert all(group["fused"] for group in restored.optimizer.param_groups)
-    metrics = [module.update(batch) for module in (restored, old)]
+    return restored
+
+
+def assert_train_alike(module: IntrinsicReward, other: IntrinsicReward, batch: Transitions) -> None:
+    """The same losses from one more update of each on ``batch``."""
+    metrics = [m.update(batch) for m in (module, other)]
     assert metrics[0].keys() == metrics[1].keys()
     for key, value in metrics[0].items():
         assert value == pytest.approx(metrics[1][key], rel=1e-5)
@@ -470,17 +482,9 @@ def test_checkpoints_of_separate_forward_models_load_batched(name, separate) -> 
     wrote it would have: same losses, same weights, same rewards."""
     batch, spec = random_transitions("Frostbite", 24, num_envs=3, max_episode_steps=10)
     old = separate(spec, CPU, 0, **SMALL, feature_dim=32)
-    old.update(batch)  # warm-up
-    old.update(batch)
-    buffer = io.BytesIO()
-    torch.save(old.state_dict(), buffer)
-    buffer.seek(0)
-    restored = small(name, 1, spec)
-    restored.load_state_dict(torch.load(buffer, weights_only=True))
+    restored = reloaded(old, name, spec, batch)
     assert_same_weights(restored, old)
-    metrics = [module.update(batch) for module in (restored, old)]
-    for key, value in metrics[0].items():
-        assert value == pytest.approx(metrics[1][key], rel=1e-5)
+    assert_train_alike(restored, old, batch)
     assert_same_weights(restored, old)
     fresh = [Transitions(*(getattr(batch, f) for f in FIELDS)) for _ in range(2)]
     torch.testing.assert_close(
