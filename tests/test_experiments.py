@@ -23,8 +23,10 @@ from noisy_agents.experiments.aggregate import (
     final_scores,
     find_run_dirs,
     load_runs,
-    mean_std,
     run_series,
+    score_columns,
+    whole_run_score,
+    whole_run_scores,
 )
 from noisy_agents.experiments.plots import plot_runs
 from noisy_agents.experiments.report import write_report
@@ -156,18 +158,20 @@ def test_failed_run_resumes_from_its_checkpoint_then_is_skipped(tmp_path, monkey
 # ------------------------------------------------------------------- a real sweep on Ray
 @pytest.fixture(scope="module")
 def sweep_dir(tmp_path_factory) -> Path:
-    """Two PPO runs and two runs that fail (a bad env option), through a local Ray."""
+    """Two PPO runs, two random-policy runs and two runs that fail (a bad env option), through
+    a local Ray."""
     root = tmp_path_factory.mktemp("sweep")
     document = good_document()
-    document["methods"] = ["ppo", "rnd"]
+    document["methods"] = ["ppo", "random", "rnd"]
     document["methods_train"] = {"rnd": {"env_options": {"no_such_option": 1}}}
     sweep = load_sweep(str(write_sweep(root / "s.yaml", document)))
     summary = run_sweep(sweep, root / "out", max_parallel=2, progress_every=2.0)
     statuses = {result.name: result.status for result in summary.results}
     assert statuses == {"Pong/ppo/seed0": "done", "Pong/ppo/seed1": "done",
+                        "Pong/random/seed0": "done", "Pong/random/seed1": "done",
                         "Pong/rnd/seed0": "failed", "Pong/rnd/seed1": "failed"}  # fmt: skip
     assert "no_such_option" in summary.failed[0].error
-    assert "4 runs: 2 done, 0 skipped" in summary.table()
+    assert "6 runs: 4 done, 0 skipped" in summary.table()
     return root / "out"
 
 
@@ -188,7 +192,10 @@ def test_sweep_on_ray_reruns_only_what_is_unfinished(sweep_dir, monkeypatch):
 
 def test_aggregation_plots_and_report_of_real_runs(sweep_dir, tmp_path):
     runs = load_runs([sweep_dir])
-    assert sorted(run.config.seed for run in runs) == [0, 1]  # the failed runs have no metrics
+    # The failed runs have no metrics.
+    assert sorted((run.config.method, run.config.seed) for run in runs) == [
+        ("ppo", 0), ("ppo", 1), ("random", 0), ("random", 1),
+    ]  # fmt: skip
     curve = curves(runs, "return")[("Pong", "ppo")]
     assert curve.count.max() == 2 and len(curve.steps) == 4
     scores = final_scores(runs)[("Pong", "ppo")]
@@ -196,15 +203,23 @@ def test_aggregation_plots_and_report_of_real_runs(sweep_dir, tmp_path):
     png = plot_runs([sweep_dir], tmp_path / "curves.png", kind="return")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5_000
     report = write_report(sweep_dir, tmp_path / "report.md").read_text()
-    assert "## Pong" in report and "| ppo | **" in report and "](report-curves.png)" in report
+    assert "## Pong" in report and "| ppo | " in report and "| random | " in report
+    assert "](report-curves.png)" in report
     assert (tmp_path / "report-intrinsic.png").stat().st_size > 5_000
+    # The trainer's provenance.json, read back: one commit for the four runs.
+    commit = runs[0].provenance["git_commit"]
+    assert all(run.provenance["git_commit"] == commit for run in runs)
+    assert f"Provenance: all 4 runs: commit {(commit or 'unknown')[:7]}" in report
+    assert "no inexact resume" in report
 
 
 # --------------------------------------------------------- aggregation on handwritten logs
 def handwritten_run(root: Path, env: str, method: str, seed: int, metrics: list[tuple],
-                    episodes: list[tuple] = ()) -> Path:  # fmt: skip
+                    episodes: list[tuple] = (), provenance: dict | None = None,
+                    ) -> Path:  # fmt: skip
     """A run directory with the given (step, return, intrinsic) rows and (step, return[,
-    collisions]) episodes, written through the run directory's own logs."""
+    counters]) episodes (counters: per-episode counts by name, as Billiard logs them), written
+    through the run directory's own logs, and its ``provenance.json``."""
     path = root / env / method / f"seed{seed}"
     run = RunDirectory.create(path, TrainConfig(env=env, method=method, seed=seed))
     metrics_log, episodes_log = run.metrics_log(), run.episodes_log()
@@ -212,73 +227,215 @@ def handwritten_run(root: Path, env: str, method: str, seed: int, metrics: list[
         metrics_log.append({"update": update, "global_step": step, "sps": 1.0,
                             "intrinsic_reward_mean": intrinsic, "extrinsic_return_mean": ret,
                             "phase": 0, "n_events": 0})  # fmt: skip
-    for step, ret, *collisions in episodes:
+    for step, ret, *counters in episodes:
         row = {"global_step": step, "env_index": 0, "extrinsic_return": ret, "length": 10}
-        episodes_log.append({**row, **({"collisions": collisions[0]} if collisions else {})})
+        episodes_log.append({**row, **(counters[0] if counters else {})})
+    if provenance is not None:
+        run.write_provenance(provenance)
     return path
 
 
-def test_mean_and_std_over_seeds_on_a_common_grid(tmp_path):
+def test_mean_and_sample_std_over_seeds_on_a_common_grid(tmp_path):
     nan = math.nan
     handwritten_run(tmp_path, "Pong", "aep", 0, [(100, nan, 5.0), (200, 2.0, 5.0), (300, 3.0, 5.0)])
     handwritten_run(tmp_path, "Pong", "aep", 1, [(100, 1.0, 1.0), (300, 5.0, 3.0)])
     handwritten_run(tmp_path, "Pong", "aep", 2, [(100, 4.0, 0.0), (200, 6.0, 0.0)])
+    handwritten_run(tmp_path, "Pong", "icm", 0, [(100, 1.0, 1.0), (200, 2.0, 1.0)])
     runs = load_runs([tmp_path])
     curve = curves(runs, "return")[("Pong", "aep")]
     # Seed 1 interpolates to 3.0 at step 200; seed 0 has no return at 100, seed 2 ends at 200.
     np.testing.assert_array_equal(curve.steps, [100, 200, 300])
     np.testing.assert_array_equal(curve.count, [2, 3, 2])
     np.testing.assert_allclose(curve.mean, [2.5, 11 / 3, 4.0])
-    np.testing.assert_allclose(curve.std, [1.5, np.std([2.0, 3.0, 6.0]), 1.0])
+    sample_stds = [np.std(values, ddof=1) for values in ([1.0, 4.0], [2.0, 3.0, 6.0], [3.0, 5.0])]
+    np.testing.assert_allclose(curve.std, sample_stds)
     intrinsic = curves(runs, "intrinsic")[("Pong", "aep")]
     np.testing.assert_allclose(intrinsic.mean, [2.0, 7 / 3, 4.0])
-    assert mean_std([1.0, 3.0, nan]) == (2.0, 1.0, 2)
-    assert math.isnan(mean_std([nan])[0])
+    assert np.isnan(curves(runs, "return")[("Pong", "icm")].std).all()  # one seed: no std
 
 
-def test_final_scores_and_collisions(tmp_path):
+def test_end_and_whole_run_scores_and_what_billiard_is_scored_on(tmp_path):
     returns = [(10 * i, float(i)) for i in range(1, 21)]  # 20 episodes, returns 1..20
     handwritten_run(tmp_path, "Pong", "aep", 0, [(200, 1.0, 0.0)], returns)
     handwritten_run(tmp_path, "Pong", "ppo", 0, [(200, 1.0, 0.0)])  # no episode yet
-    billiard = [(10, 0.0, 4), (20, 0.0, 2), (20, 0.0, 6)]
-    handwritten_run(tmp_path, "Billiard", "rnd", 0, [(20, 0.0, 1.0)], billiard)
-    runs = {run.key: run for run in load_runs([tmp_path])}
-    assert len(find_run_dirs([tmp_path])) == 3
+    old = [(10, 0.0, {"collisions": 4}), (20, 0.0, {"collisions": 2}),
+           (20, 0.0, {"collisions": 6})]  # fmt: skip
+    handwritten_run(tmp_path / "old", "Billiard", "rnd", 0, [(20, 0.0, 1.0)], old)
+    new = [(10 * i, 0.0, {"collisions": 9, "agent_object_contacts": i}) for i in range(1, 11)]
+    handwritten_run(tmp_path / "new", "Billiard", "aep", 0, [(100, 0.0, 1.0)], new)
+    runs = {run.key: run for run in load_runs([tmp_path / "Pong"])}
+    assert len(find_run_dirs([tmp_path])) == 4
     assert final_score(runs[("Pong", "aep")]) == 19.5  # mean of the last 10%: 19, 20
     assert final_score(runs[("Pong", "aep")], "max") == 20.0
+    assert whole_run_score(runs[("Pong", "aep")]) == 10.5  # mean over all 20 episodes
     assert math.isnan(final_score(runs[("Pong", "ppo")]))
-    assert final_score(runs[("Billiard", "rnd")]) == 6.0  # on collisions: the last episode
-    steps, values = run_series(runs[("Billiard", "rnd")], "collisions")
+    assert math.isnan(whole_run_scores(runs.values())[("Pong", "ppo")][0])
+
+    (old_run,) = load_runs([tmp_path / "old"])
+    assert score_columns([old_run]) == {"Billiard": "collisions"}  # made before contact kinds
+    assert final_score(old_run) == 6.0  # on collisions: the last episode
+    steps, values = run_series(old_run, "collisions")
     # Moving average 4, 3, 4; the last of the two episodes that ended at step 20 stands.
     np.testing.assert_array_equal(steps, [10, 20])
     np.testing.assert_allclose(values, [4.0, 4.0])
+    (new_run,) = load_runs([tmp_path / "new"])
+    assert score_columns([new_run]) == {"Billiard": "agent_object_contacts"}
+    assert final_score(new_run) == 10.0 and whole_run_score(new_run) == 5.5
+    assert final_score(new_run, column="collisions") == 9.0
+    assert run_series(new_run, "agent-object")[1][-1] == 5.5  # moving average of 1..10
+    # One table compares like with like: a game holding both scores all its runs on collisions.
+    both = load_runs([tmp_path / "old", tmp_path / "new"])
+    assert score_columns(both) == {"Billiard": "collisions"}
+    assert final_scores(both)[("Billiard", "aep")] == [9.0]
 
 
-def test_plot_and_report_of_handwritten_runs(tmp_path):
-    runs_dir = tmp_path / "runs"
+#: Per game and method, one score per seed: a run's last episode scores it, the nine before
+#: it score half of it (so its end is the score, its whole run 0.55 times the score).
+HAND_SCORES = {
+    "Frostbite": {"aep": [10, 11, 12], "icm": [5, 6, 7], "random": [1, 2, 3]},
+    "Pong": {"aep": [4, 5, 6], "icm": [5, 6, 7], "random": [0, 0, 0]},
+    "Billiard": {"aep": [6, 7, 8], "icm": [2, 3, 4], "random": [1, 1, 1]},
+}
+BILLIARD_OTHERS = {"object_object_contacts": 1, "agent_cushion_contacts": 2,
+                   "object_cushion_contacts": 3, "felt_contacts": 4}  # fmt: skip
+PROVENANCE = {
+    "package_version": "0.1.0", "git_commit": "a" * 40, "git_dirty": False, "python": "3.11.7",
+    "packages": {"torch": "2.13.0", "ale-py": "0.12.1", "gymnasium": "1.2.0"},
+    "cpu": "a CPU", "precision": "float32", "device": "cpu", "torch_threads": 1,
+    "started": "2026-12-17T03:10:00+00:00", "warmup_steps": 0, "resumes": [],
+}  # fmt: skip
+INEXACT = {
+    "update": 2, "global_step": 200, "exact": False,
+    "reason": "env(s) 0 replayed to other observations",
+    "git_commit": "b" * 40, "git_dirty": False, "time": "t",
+}  # fmt: skip
+
+
+def hand_episodes(env: str, score: float) -> list[tuple]:
+    episodes = []
+    for index in range(10):
+        value = score if index == 9 else score / 2
+        if env == "Billiard":
+            counts = {"agent_object_contacts": value, **BILLIARD_OTHERS}
+            # The sum first, as the trainer logs it; the report's table puts it last.
+            episodes.append((10 * index, 0.0, {"collisions": sum(counts.values()), **counts}))
+        else:
+            episodes.append((10 * index, value))
+    return episodes
+
+
+def hand_sweeps(root: Path) -> Path:
+    """A record of two sweeps: ``hand`` (HAND_SCORES, with random runs and mixed provenance)
+    and ``old`` (no random, Billiard on collisions alone, metric max, uniform provenance)."""
+    special = {
+        "Frostbite/aep/seed2": {**PROVENANCE, "resumes": [INEXACT]},
+        "Pong/icm/seed1": {**PROVENANCE, "git_dirty": True},
+        "Pong/random/seed0": {**PROVENANCE, "packages": {"torch": "2.12.0"}},
+        "Billiard/random/seed2": None,  # made before provenance.json
+    }
+    for env, methods in HAND_SCORES.items():
+        for method, scores in methods.items():
+            for seed, score in enumerate(scores):
+                name = f"{env}/{method}/seed{seed}"
+                provenance = special.get(name, PROVENANCE)
+                metrics = [(100, score, 1.0)]
+                episodes = hand_episodes(env, score)
+                handwritten_run(root / "hand", env, method, seed, metrics, episodes, provenance)
+    (root / "hand" / "sweep.json").write_text(json.dumps({"name": "hand", "metric": "mean"}))
     for seed in (0, 1):
-        for method, base in (("aep", 10.0), ("icm", 5.0)):
-            for env, bonus in (("Frostbite", 0.0), ("Pong", -20.0 if method == "aep" else 0.0)):
-                metrics = [(s, base + bonus + s / 100 + seed, 1.0 / s) for s in (100, 200, 300)]
-                episodes = [(s, base + bonus + seed) for s in (150, 250)]
-                handwritten_run(runs_dir, env, method, seed, metrics, episodes)
-    billiard = [(50, 0.0, 3), (100, 0.0, 3)]
-    handwritten_run(runs_dir, "Billiard", "aep", 0, [(100, 0.0, 1.0)], billiard)
-    (runs_dir / "sweep.json").write_text(json.dumps({"name": "hand", "metric": "max"}))
+        for method, score in (("aep", 3 + seed), ("icm", 1 + seed)):
+            handwritten_run(root / "old", "Pong", method, seed, [(100, score, 1.0)],
+                            [(50, 0.0), (100, float(score))], PROVENANCE)  # fmt: skip
+        for method, score in (("aep", 20 + 2 * seed), ("rnd", 10 + 2 * seed)):
+            collisions = [(50, 0.0, {"collisions": score}), (100, 0.0, {"collisions": score})]
+            handwritten_run(root / "old", "Billiard", method, seed, [(100, 0.0, 1.0)],
+                            collisions, PROVENANCE)  # fmt: skip
+    (root / "old" / "sweep.json").write_text(json.dumps({"name": "old", "metric": "max"}))
+    return root
 
-    png = plot_runs([runs_dir], tmp_path / "plot.png")
+
+def section(report: str, title: str) -> str:
+    """The part of a report under the heading ``title``, up to the next heading as deep."""
+    match = re.search(rf"^(#+) {re.escape(title)}\n", report, re.MULTILINE)
+    assert match, title
+    rest = report[match.end() :]
+    end = re.search(rf"^#{{1,{len(match.group(1))}}} ", rest, re.MULTILINE)
+    return rest[: end.start()] if end else rest
+
+
+def test_report_statistics_random_rows_provenance_and_billiard_contacts(tmp_path):
+    root = hand_sweeps(tmp_path / "results")
+    report = write_report(root, tmp_path / "out" / "results.md").read_text()
+    hand, old = section(report, "Sweep report: hand"), section(report, "Sweep report: old")
+
+    # Per game: mean [95% CI], sample std, both scores; bold only where the interval is above
+    # every other method's; random is a row, the last.
+    frostbite = section(hand, "Frostbite")
+    assert "| aep | **11.0** [10.0, 12.0] | 1.0 | **6.0** [5.5, 6.6] |" in frostbite
+    assert frostbite.index("| icm |") < frostbite.index("| random |")
+    pong = section(hand, "Pong")
+    assert "| icm | 6.00 [5.00, 7.00] | 1.00 | 3.30 [2.75, 3.85] | 0.55 | 3 of 3 |" in pong
+    assert "**" not in pong  # aep and icm overlap: nobody in bold
+    assert "| icm | 0.22 [" in pong  # P(aep > icm) over seeds: 2 of 9 pairs (ties half)
+    assert "**AEP's 95% interval lies above every other method's in 2 of 3 games at the end " \
+           "(Billiard, Frostbite) and in 2 of 3 games over the whole run" in hand  # fmt: skip
+
+    # Across games: the IQM of random-normalised scores (random 0, the best method 1).
+    normalised = [(s - 1) / 6 for s in (6, 7, 8)] + [(s - 2) / 9 for s in (10, 11, 12)]
+    normalised += [s / 6 for s in (4, 5, 6)]
+    iqm = np.mean(sorted(normalised)[2:7])  # 9 runs: 2 cut from each end
+    across = section(hand, "Across games")
+    assert f"| aep | {iqm:.2f} [" in across and "| random | 0.00 [" in across
+    assert "Pong icm" in across  # Pong's 1 is icm's mean
+    assert f"| icm | {(1 + 1 + 2 / 9) / 3:.2f} [" in across  # P(aep > icm), mean over games
+    assert "| random | 1.00 [1.00, 1.00] | 1.00 [1.00, 1.00] | 3 |" in across
+    assert "](results-hand-intervals.png)" in across
+    assert (tmp_path / "out" / "results-hand-intervals.png").stat().st_size > 10_000
+
+    # Billiard: scored on agent-object contacts, every kind beside it.
+    billiard = section(hand, "Billiard")
+    assert "Scored on agent-object contacts per episode" in billiard
+    assert "| method | agent-object | object-object | agent-cushion | object-cushion | felt " \
+           "| all (collisions) |" in billiard  # fmt: skip
+    assert "| aep | 7.00 / 3.85 | 1.00 / 1.00 | 2.00 / 2.00 | 3.00 / 3.00 | 4.00 / 4.00 " \
+           "| 17.00 / 13.85 |" in billiard  # fmt: skip
+
+    # Provenance: commits, dirty runs, inexact resumes, differing libraries, runs without.
+    line = next(line for line in hand.splitlines() if line.startswith("Provenance:"))
+    assert line.startswith("Provenance: 26 of 27 runs: more than one commit: aaaaaaa (26 runs), "
+                           "bbbbbbb (1 run); resumed under another commit: 1 run "
+                           "(Frostbite/aep/seed2); uncommitted changes in 1 run "
+                           "(Pong/icm/seed1); inexact resumes (fresh episodes): "
+                           "Frostbite/aep/seed2 at step 200 (env(s) 0 replayed to other "
+                           "observations); torch differs (2.12.0: 1, 2.13.0: 25); ")  # fmt: skip
+    assert line.endswith("no `provenance.json` (they predate it) in the other 1 run "
+                         "(Billiard/random/seed2).")  # fmt: skip
+
+    # A sweep without random runs, made before contacts were counted by kind, metric max.
+    assert "Provenance: all 8 runs: commit aaaaaaa, clean, no inexact resume." in old
+    assert "No `random` runs: scores are not normalised, and there is no IQM across games." in old
+    old_billiard = section(old, "Billiard")
+    assert "Scored on collisions per episode: these runs predate contacts" in old_billiard
+    assert "| method | best [95% CI] | best std | whole run [95% CI] |" in old
+    assert "| aep | **21.0** [20.0, 22.0] | 1.4 |" in old_billiard
+    assert "Contacts per episode" not in old
+
+    again = write_report(root, tmp_path / "again" / "results.md").read_text()
+    assert again == report  # the bootstrap is seeded: the same report, byte for byte
+
+
+def test_plots_of_handwritten_runs(tmp_path):
+    root = hand_sweeps(tmp_path)
+    png = plot_runs([root / "hand"], tmp_path / "plot.png")
     assert png.stat().st_size > 10_000
+    assert plot_runs([root / "hand"], tmp_path / "contacts.png", kind="agent-object").exists()
+    with pytest.raises(UserError, match="no run logged agent_object_contacts"):
+        plot_runs([root / "old"], tmp_path / "x.png", kind="agent-object")
     with pytest.raises(UserError, match="unknown plot kind"):
-        plot_runs([runs_dir], tmp_path / "x.png", kind="loss")
-    report = write_report(runs_dir, tmp_path / "out" / "report.md").read_text()
-    assert "# Sweep report: hand" in report and "metric `max`" in report
-    assert "| aep | **10.5 ± 0.5** | 2 of 2 |" in report  # Frostbite: aep best
-    assert "| icm | **5.50 ± 0.50** | 2 of 2 |" in report  # Pong: icm best (small: 2 digits)
-    assert "AEP beats every baseline in 1 of 2 games" in report  # Billiard has no baseline
-    assert "collisions / episode" in report
-    assert (tmp_path / "out" / "report-curves.png").exists()
+        plot_runs([root], tmp_path / "x.png", kind="loss")
+    (tmp_path / "empty").mkdir()
     with pytest.raises(UserError, match="no run directories"):
-        load_runs([tmp_path / "out"])
+        load_runs([tmp_path / "empty"])
 
 
 # ------------------------------------------------------------------ the committed record

@@ -3,38 +3,52 @@
 Curves are mean ± std over seeds on a common step grid (the union of the seeds' steps, each
 seed linearly interpolated inside its own range and absent outside it), so runs of different
 lengths or batch sizes can be averaged; ``Curve.count`` says how many seeds each point has.
-The std is the population std (ddof 0): a single seed has std 0.
+The std is the sample std (ddof 1): a point with a single seed has none (NaN).
+
+A run has two scores, both on its episodes' :func:`score_columns` value: its end
+(:func:`final_score`, the last 10% of its episodes) and its whole run (:func:`whole_run_score`,
+the mean over all its episodes: the area under its learning curve).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from noisy_agents.config import TrainConfig
 from noisy_agents.errors import UserError
-from noisy_agents.runs import CsvLog, RunDirectory, is_finished
+from noisy_agents.runs import EPISODE_COLUMNS, CsvLog, RunDirectory, is_finished
 
-CURVE_KINDS = ("return", "intrinsic", "collisions")
+#: What a game's runs are scored on, per episode: the first of these every run logs. Billiard
+#: logs ``agent_object_contacts`` (the paper's claim: the agent interacts with objects) and
+#: ``collisions`` (every audible contact, the only count of runs made before the split by kind);
+#: other games score the extrinsic return.
+SCORE_COLUMNS = ("agent_object_contacts", "collisions", "extrinsic_return")
+#: Curve kinds of per-episode counters -> the ``episodes.csv`` column they average.
+EPISODE_CURVES = {"agent-object": "agent_object_contacts", "collisions": "collisions"}
+CURVE_KINDS = ("return", "intrinsic", *EPISODE_CURVES)
 METRICS = ("mean", "max")
 #: The last this fraction of a run's episodes make its final score (metric mean).
 FINAL_FRACTION = 0.1
-#: Episodes in the moving average of the collisions curve (the trainer's return window).
-COLLISION_WINDOW = 20
+#: Episodes in the moving average of the per-episode counter curves (the trainer's return window).
+COUNTER_WINDOW = 20
 
 
 @dataclass(frozen=True)
 class RunData:
-    """One run directory's config and logs, as float columns (NaN where a cell is blank)."""
+    """One run directory's config and logs, as float columns (NaN where a cell is blank), and
+    its ``provenance.json`` (``None``: the run has none, it predates them)."""
 
     path: Path
     config: TrainConfig
     metrics: dict[str, np.ndarray]
     episodes: dict[str, np.ndarray]
+    provenance: dict[str, Any] | None = None
 
     @property
     def key(self) -> tuple[str, str]:
@@ -42,9 +56,19 @@ class RunData:
         return (self.config.env, self.config.method)
 
     @property
-    def has_collisions(self) -> bool:
-        """Whether its episodes count collisions (Billiard)."""
-        return "collisions" in self.episodes
+    def name(self) -> str:
+        """``env/method/seed<k>``, as a sweep names its runs."""
+        return f"{self.config.env}/{self.config.method}/seed{self.config.seed}"
+
+    def logs(self, column: str) -> bool:
+        """Whether every one of its episodes has a value in ``episodes.csv``'s ``column``."""
+        values = self.episodes.get(column)
+        return values is not None and len(values) > 0 and bool(np.isfinite(values).all())
+
+    @property
+    def counters(self) -> list[str]:
+        """The per-episode counters it logs beyond the standard columns (Billiard's contacts)."""
+        return [name for name in self.episodes if name not in EPISODE_COLUMNS and self.logs(name)]
 
     @property
     def global_step(self) -> int:
@@ -85,6 +109,7 @@ def load_run(path: Path) -> RunData:
         config=run.config(),
         metrics=_columns(run.metrics_log()),
         episodes=_columns(run.episodes_log()),
+        provenance=run.provenance(),
     )
 
 
@@ -134,17 +159,18 @@ def run_series(run: RunData, kind: str) -> tuple[np.ndarray, np.ndarray]:
     """``(global_step, value)`` of one run for curve ``kind``, without NaN values.
 
     ``return``: ``extrinsic_return_mean`` (the trainer's mean of the last 20 episodes);
-    ``intrinsic``: ``intrinsic_reward_mean``; ``collisions``: collisions per episode, a moving
-    average over ``COLLISION_WINDOW`` episodes.
+    ``intrinsic``: ``intrinsic_reward_mean``; ``agent-object``, ``collisions``: agent-object
+    contacts or all collisions per episode (Billiard), a moving average over
+    :data:`COUNTER_WINDOW` episodes.
     """
     if kind == "return":
         x, y = _column(run.metrics, "global_step"), _column(run.metrics, "extrinsic_return_mean")
     elif kind == "intrinsic":
         x, y = _column(run.metrics, "global_step"), _column(run.metrics, "intrinsic_reward_mean")
-    elif kind == "collisions":
-        x, y = _column(run.episodes, "global_step"), _column(run.episodes, "collisions")
+    elif kind in EPISODE_CURVES:
+        x, y = _column(run.episodes, "global_step"), _column(run.episodes, EPISODE_CURVES[kind])
         keep = ~np.isnan(y)
-        x, y = x[keep], _moving_average(y[keep], COLLISION_WINDOW)
+        x, y = x[keep], _moving_average(y[keep], COUNTER_WINDOW)
     else:
         raise UserError(f"unknown curve kind '{kind}'; use one of {', '.join(CURVE_KINDS)}")
     keep = ~np.isnan(x) & ~np.isnan(y)
@@ -175,7 +201,7 @@ def _last_per_step(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray
 
 
 def mean_curve(series: Sequence[tuple[np.ndarray, np.ndarray]]) -> Curve:
-    """Mean ± std over ``series`` of ``(steps, values)``; empty series are left out."""
+    """Mean ± sample std over ``series`` of ``(steps, values)``; empty series are left out."""
     series = [(x, y) for x, y in series if len(x)]
     if not series:
         empty = np.zeros(0)
@@ -186,9 +212,11 @@ def mean_curve(series: Sequence[tuple[np.ndarray, np.ndarray]]) -> Curve:
         inside = (grid >= x[0]) & (grid <= x[-1])
         values[row, inside] = np.interp(grid[inside], x, y)
     # Every grid step is some series' own step, so no column is all NaN.
-    return Curve(
-        grid, np.nanmean(values, axis=0), np.nanstd(values, axis=0), (~np.isnan(values)).sum(0)
-    )
+    count = (~np.isnan(values)).sum(0)
+    mean = np.nanmean(values, axis=0)
+    variance = np.nansum((values - mean) ** 2, axis=0) / np.maximum(count - 1, 1)
+    std = np.where(count > 1, np.sqrt(variance), math.nan)
+    return Curve(grid, mean, std, count)
 
 
 def curves(runs: Iterable[RunData], kind: str) -> dict[tuple[str, str], Curve]:
@@ -199,19 +227,33 @@ def curves(runs: Iterable[RunData], kind: str) -> dict[tuple[str, str], Curve]:
     }
 
 
-def score_column(run: RunData) -> str:
-    """What a run is scored on: collisions per episode where it logs them (Billiard, whose
-    extrinsic reward is always 0), else the episode's extrinsic return."""
-    return "collisions" if run.has_collisions else "extrinsic_return"
+def score_columns(runs: Iterable[RunData]) -> dict[str, str]:
+    """What each game's runs are scored on, per env: the first of :data:`SCORE_COLUMNS` that
+    every run of the game with episodes logs (so that one table compares like with like)."""
+    columns: dict[str, str] = {}
+    for env, members in _by_env(runs).items():
+        scored = [run for run in members if run.episodes]  # with an episode
+        columns[env] = next(
+            (c for c in SCORE_COLUMNS if scored and all(run.logs(c) for run in scored)),
+            "extrinsic_return",
+        )
+    return columns
 
 
-def final_score(run: RunData, metric: str = "mean") -> float:
-    """``mean``: mean over the last 10% of the run's episodes (at least one); ``max``: the best
-    episode. NaN if no episode finished."""
+def _episode_values(run: RunData, column: str | None = None) -> np.ndarray:
+    """The run's per-episode ``column`` (default: its game's), in the order the episodes
+    ended, without blanks."""
+    values = _column(run.episodes, column or score_columns([run])[run.config.env])
+    return values[~np.isnan(values)]
+
+
+def final_score(run: RunData, metric: str = "mean", column: str | None = None) -> float:
+    """The run's end: with ``mean``, the mean over the last 10% of its episodes (at least one);
+    with ``max``, its best episode. NaN if no episode finished. ``column``: what is scored
+    (default: its game's :func:`score_columns`)."""
     if metric not in METRICS:
         raise UserError(f"unknown metric '{metric}'; use one of {', '.join(METRICS)}")
-    values = _column(run.episodes, score_column(run))
-    values = values[~np.isnan(values)]
+    values = _episode_values(run, column)
     if not len(values):
         return math.nan
     if metric == "max":
@@ -220,22 +262,41 @@ def final_score(run: RunData, metric: str = "mean") -> float:
     return float(values[-tail:].mean())
 
 
+def whole_run_score(run: RunData, column: str | None = None) -> float:
+    """The mean over all the run's episodes (the area under its learning curve, per episode);
+    NaN if no episode finished."""
+    values = _episode_values(run, column)
+    return float(values.mean()) if len(values) else math.nan
+
+
 def final_scores(
     runs: Iterable[RunData], metric: str = "mean"
 ) -> dict[tuple[str, str], list[float]]:
     """:func:`final_score` of each run, per (env, method), in seed order."""
+    return _scores(runs, lambda run, column: final_score(run, metric, column))
+
+
+def whole_run_scores(runs: Iterable[RunData]) -> dict[tuple[str, str], list[float]]:
+    """:func:`whole_run_score` of each run, per (env, method), in seed order."""
+    return _scores(runs, whole_run_score)
+
+
+def _scores(
+    runs: Iterable[RunData], score: Callable[[RunData, str], float]
+) -> dict[tuple[str, str], list[float]]:
+    runs = list(runs)
+    columns = score_columns(runs)
     return {
-        key: [final_score(run, metric) for run in sorted(members, key=lambda r: r.config.seed)]
+        key: [score(run, columns[key[0]]) for run in sorted(members, key=lambda r: r.config.seed)]
         for key, members in group(runs).items()
     }
 
 
-def mean_std(values: Iterable[float]) -> tuple[float, float, int]:
-    """Mean, population std and count of the finite ``values`` (NaN, NaN, 0 if none)."""
-    finite = np.array([v for v in values if math.isfinite(v)])
-    if not len(finite):
-        return math.nan, math.nan, 0
-    return float(finite.mean()), float(finite.std()), len(finite)
+def _by_env(runs: Iterable[RunData]) -> dict[str, list[RunData]]:
+    envs: dict[str, list[RunData]] = {}
+    for run in runs:
+        envs.setdefault(run.config.env, []).append(run)
+    return envs
 
 
 def run_summary(path: Path) -> str:

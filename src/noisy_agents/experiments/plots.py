@@ -1,10 +1,10 @@
-"""Learning curves in the style of the paper's Figure 3: one panel per game, one colour per method,
-mean over seeds with a ±1 std band."""
+"""Learning curves in the style of the paper's Figure 3 (one panel per game, one colour per method,
+mean over seeds with a ±1 sample-std band), and interval estimates of a report's aggregates."""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from matplotlib.axes import Axes
@@ -15,19 +15,27 @@ from matplotlib.ticker import EngFormatter
 from noisy_agents.errors import UserError
 from noisy_agents.experiments.aggregate import (
     CURVE_KINDS,
+    EPISODE_CURVES,
     Curve,
     RunData,
     group,
     load_runs,
     mean_curve,
     run_series,
+    score_columns,
 )
+from noisy_agents.experiments.statistics import Estimate
 
 PLOT_KINDS = (*CURVE_KINDS, "auto")
 Y_LABELS = {
     "return": "extrinsic return",
     "intrinsic": "intrinsic reward",
+    "agent-object": "agent-object contacts / episode",
     "collisions": "collisions / episode",
+}
+#: The curve ``auto`` draws for a game scored on each of ``aggregate.SCORE_COLUMNS``.
+SCORE_CURVES = {column: kind for kind, column in EPISODE_CURVES.items()} | {
+    "extrinsic_return": "return"
 }
 MAX_COLUMNS = 5
 
@@ -36,8 +44,10 @@ def plot_runs(run_dirs: Sequence[Path], out: Path, kind: str = "auto") -> Path:
     """Plot the runs at or below ``run_dirs`` into the PNG ``out`` and return its path.
 
     ``kind``: ``return`` (extrinsic return, mean of the last 20 episodes), ``intrinsic`` (raw
-    intrinsic reward per step), ``collisions`` (per episode, Billiard), or ``auto``: collisions
-    for games that log them, return for the others.
+    intrinsic reward per step), ``agent-object`` (agent-object contacts per episode, Billiard),
+    ``collisions`` (every contact per episode, Billiard), or ``auto``: what each game is scored
+    on (:func:`~.aggregate.score_columns`: agent-object contacts for Billiard, collisions for
+    Billiard runs made before contacts were counted by kind, the return for the others).
     """
     return plot_loaded_runs(load_runs(run_dirs), out, kind)
 
@@ -46,12 +56,15 @@ def plot_loaded_runs(runs: Sequence[RunData], out: Path, kind: str = "auto") -> 
     """:func:`plot_runs` on runs already loaded with :func:`~.aggregate.load_runs`."""
     if kind not in PLOT_KINDS:
         raise UserError(f"unknown plot kind '{kind}'; use one of {', '.join(PLOT_KINDS)}")
-    if kind == "collisions" and not any(run.has_collisions for run in runs):
-        raise UserError("no run logged collisions (only Billiard does); use --kind return")
+    if kind in EPISODE_CURVES and not any(run.logs(EPISODE_CURVES[kind]) for run in runs):
+        raise UserError(
+            f"no run logged {EPISODE_CURVES[kind]} (only Billiard does); use --kind return"
+        )
     groups = group(runs)
+    scored_on = score_columns(runs)
     envs = list(dict.fromkeys(env for env, _ in groups))
-    methods = list(dict.fromkeys(method for _, method in groups))
-    colours = {method: f"C{index % 10}" for index, method in enumerate(methods)}
+    colours = method_colours(runs)
+    methods = list(colours)
 
     columns = min(MAX_COLUMNS, len(envs))
     rows = math.ceil(len(envs) / columns)
@@ -62,10 +75,7 @@ def plot_loaded_runs(runs: Sequence[RunData], out: Path, kind: str = "auto") -> 
     axes = figure.subplots(rows, columns, squeeze=False).ravel()
     for ax, env in zip(axes, envs, strict=False):
         members = {m: groups[(env, m)] for m in methods if (env, m) in groups}
-        panel_kind = kind
-        if kind == "auto":
-            logs_collisions = all(r.has_collisions for rs in members.values() for r in rs)
-            panel_kind = "collisions" if logs_collisions else "return"
+        panel_kind = SCORE_CURVES[scored_on[env]] if kind == "auto" else kind
         drawn = 0
         for method, method_runs in members.items():  # seeds of one method in one game
             curve = mean_curve([run_series(run, panel_kind) for run in method_runs])
@@ -89,8 +99,49 @@ def plot_loaded_runs(runs: Sequence[RunData], out: Path, kind: str = "auto") -> 
     return out
 
 
+def method_colours(runs: Sequence[RunData]) -> dict[str, str]:
+    """Each method's colour in every plot of ``runs``, in the order the methods first appear."""
+    methods = dict.fromkeys(run.config.method for run in runs)
+    return {method: f"C{index % 10}" for index, method in enumerate(methods)}
+
+
+def plot_intervals(
+    panels: Mapping[str, tuple[float, Mapping[str, Estimate]]],
+    out: Path,
+    colours: Mapping[str, str],
+) -> Path:
+    """Interval estimates as horizontal bars into the PNG ``out``: one panel per title of
+    ``panels``, each ``(reference, method -> Estimate)``, the reference a dashed line (say 0.5
+    for a probability of improvement); a method without an interval is a point. ``colours``:
+    each method's colour, as in the learning curves."""
+    columns = min(2, len(panels))
+    rows = math.ceil(len(panels) / columns)
+    height = max(len(estimates) for _, estimates in panels.values())
+    figure = Figure(figsize=(4.2 * columns, (0.4 * height + 1.0) * rows), layout="constrained")
+    axes = figure.subplots(rows, columns, squeeze=False).ravel()
+    for ax, (title, (reference, estimates)) in zip(axes, panels.items(), strict=False):
+        methods = list(estimates)[::-1]  # the first method at the top
+        for row, method in enumerate(methods):
+            estimate = estimates[method]
+            if estimate.has_interval:
+                ax.barh(row, estimate.high - estimate.low, left=estimate.low, height=0.6,
+                        color=colours[method], alpha=0.6)  # fmt: skip
+            ax.plot([estimate.value], [row], "|", color="black", markersize=14)
+        ax.axvline(reference, color="grey", linestyle="--", linewidth=1)
+        ax.margins(x=0.05)
+        ax.set_yticks(range(len(methods)), methods)
+        ax.set_title(title, fontsize=10)
+        ax.grid(axis="x", alpha=0.3)
+    for ax in axes[len(panels) :]:
+        ax.set_visible(False)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(out, dpi=120)
+    return out
+
+
 def _draw(ax: Axes, curve: Curve, colour: str) -> int:
-    """Mean line and ±std band; 0 if the curve has no points."""
+    """Mean line and ±std band (none where a point has one seed); 0 if the curve has no
+    points."""
     if not len(curve.steps):
         return 0
     ax.plot(curve.steps, curve.mean, color=colour, linewidth=1.5)
