@@ -4,13 +4,20 @@ from __future__ import annotations
 
 import dataclasses
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, SyncVectorEnv
+from test_trainer import tiny_config
 
+from noisy_agents.agent.trainer import Trainer
 from noisy_agents.envs.atari import ATARI_SAMPLE_RATE
+from noisy_agents.errors import UserError
 from noisy_agents.rewards import EnvSpec, Transitions, make_reward, random_transitions
-from noisy_agents.rewards.aep import COLLECT, PREDICT
+from noisy_agents.rewards.aep import COLLECT, PREDICT, DeafPhaseError
+from noisy_agents.runs import RunDirectory
 
 CPU = torch.device("cpu")
 SPEC = EnvSpec(
@@ -189,3 +196,57 @@ def test_random_collection_asks_for_random_actions_only_in_phase_one():
     module.update(batch)
     assert module.metrics()["phase"] == PREDICT and not module.random_actions
     assert not make_reward("aep", SPEC, CPU).random_actions
+
+
+class SilentRoom(gym.Env):
+    """Images that change with every step and never a sound: a phase 1 that hears nothing."""
+
+    metadata = {"sound_sample_rate": 8000}
+
+    def __init__(self) -> None:
+        self.observation_space = spaces.Dict(
+            image=spaces.Box(0, 255, (4, 84, 84), np.uint8),
+            sound=spaces.Box(-1.0, 1.0, (256,), np.float32),
+        )
+        self.action_space = spaces.Discrete(3)
+        self.t = 0
+
+    def _obs(self) -> dict[str, np.ndarray]:
+        image = np.full((4, 84, 84), self.t % 256, dtype=np.uint8)
+        return {"image": image, "sound": np.zeros(256, dtype=np.float32)}
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return self._obs(), {}
+
+    def step(self, action):
+        self.t += 1
+        return self._obs(), 0.0, False, self.t >= 50, {}
+
+
+@pytest.mark.parametrize("method", ["aep", "aep-random-collection", "sound-regression"])
+def test_aep_refuses_to_go_on_deaf_after_a_silent_phase_one(tmp_path, method):
+    """One event class would make the reward 0 for the rest of the run: the run stops at the
+    end of phase 1 with one error line, and keeps its last checkpoint."""
+    envs = SyncVectorEnv(
+        [lambda: gym.wrappers.RecordEpisodeStatistics(SilentRoom())] * 2,
+        autoreset_mode=AutoresetMode.SAME_STEP,
+    )
+    config = tiny_config(tmp_path, method=method, steps=256, checkpoint_every=1)
+    config.reward_options = {"collect_steps": 128, "encoder_dim": 32, "hidden_dim": 32}
+    run = RunDirectory.create(config.run_dir, config)
+    with pytest.raises(DeafPhaseError, match=r"heard 1 distinct sound\(s\) in its 128 phase-1"):
+        Trainer(config, run, envs=envs).train()
+    assert issubclass(DeafPhaseError, UserError)  # the command line prints it as one line
+    if method != "aep-random-collection":  # its phase 1 is the warm-up, before any update
+        assert int(run.load_checkpoint()["update"]) == 1  # the update before the switch
+
+
+def test_a_phase_one_that_hears_two_sounds_goes_on():
+    rng = np.random.default_rng(3)
+    module = make_reward("aep", SPEC, CPU, seed=0, collect_steps=128)
+    batch = synthetic_batch(rng)
+    module.compute(batch)
+    module.update(batch)
+    assert module.metrics() == {"phase": PREDICT, "n_events": 3.0}

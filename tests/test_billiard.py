@@ -254,21 +254,37 @@ def test_write_video_errors(tmp_path) -> None:
         write_video(directory, [frame], np.zeros(10, np.float32), SAMPLE_RATE, 20.0)
 
 
-def test_episode_counters_total_the_collisions_of_each_episode() -> None:
+def test_episode_counters_total_each_kind_of_contact_of_each_episode() -> None:
     from noisy_agents.envs import make_single_env
     from noisy_agents.envs.physics import ObjectVisitor
+    from noisy_agents.envs.physics.env import CONTACT_KINDS, contact_kind
 
     env = make_single_env("Billiard", max_episode_steps=60)
     _, info = env.reset(seed=3)
-    assert info["episode_counters"] == {"collisions": 0}
+    zeros = dict.fromkeys(("collisions", *CONTACT_KINDS), 0)
+    assert info["episode_counters"] == zeros
     visitor = ObjectVisitor(env.unwrapped)
-    heard = 0
+    heard = dict(zeros)
     for _ in range(60):
         _, _, terminated, truncated, info = env.step(visitor.act())
         visitor.observe(info)
-        heard += info["collisions"]
-        assert info["episode_counters"]["collisions"] == heard
-    assert truncated and heard > 0, "the visitor hits objects within 60 steps"
+        heard["collisions"] += info["collisions"]
+        for pair in info["collision_pairs"]:
+            heard[contact_kind(*pair)] += 1
+        assert info["episode_counters"] == heard
+    assert truncated and heard["agent_object_contacts"] > 0, "the visitor hits objects"
+    assert sum(heard[kind] for kind in CONTACT_KINDS) == heard["collisions"]
     _, info = env.reset()
-    assert info["episode_counters"] == {"collisions": 0}
+    assert info["episode_counters"] == zeros
     env.close()
+
+
+def test_contact_kinds_name_who_touched_what() -> None:
+    from noisy_agents.envs.physics.env import contact_kind
+
+    assert contact_kind("agent", "metal_box") == contact_kind("wood_sphere", "agent")
+    assert contact_kind("agent", "wood_sphere") == "agent_object_contacts"
+    assert contact_kind("metal_box", "wood_sphere") == "object_object_contacts"
+    assert contact_kind("cushion", "agent") == "agent_cushion_contacts"
+    assert contact_kind("metal_box", "cushion") == "object_cushion_contacts"
+    assert contact_kind("felt", "agent") == contact_kind("wood_sphere", "felt") == "felt_contacts"

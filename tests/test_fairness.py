@@ -153,6 +153,110 @@ def test_baselines_warm_up_on_as_many_random_steps_as_aep_collects(name):
     assert warm_up_rollouts == 10
 
 
+# ------------------------------------------------------------------- equal updates
+#: Every method of a family, with options that make its warm-up or phase 1 one tiny rollout.
+SMALL_BASELINE = {"init_steps": 64, "feature_dim": 32, "hidden_dim": 32}
+FAMILIES = {
+    "baselines": {
+        name: SMALL_BASELINE
+        for name in (
+            "icm",
+            "rnd",
+            "rf",
+            "disagreement",
+            "icm-sound",
+            "rnd-sound",
+            "rf-sound",
+            "disagreement-sound",
+        )
+    },
+    "aep": {
+        name: TINY_AEP
+        for name in ("aep", "aep-random-collection", "sound-regression", "sound-novelty")
+    },
+}
+
+
+def policy_steps(trainer: Trainer) -> int:
+    """Adam steps the policy's optimiser took: PPO's minibatch updates."""
+    states = trainer.optimizer.state.values()
+    return max((int(state["step"]) for state in states), default=0)
+
+
+def train_arm(tmp_path, env: str, method: str, options: dict, steps: int = 128) -> Trainer:
+    config = tiny_config(
+        tmp_path / method, env=env, method=method, steps=steps, reward_options=options
+    )
+    trainer = Trainer(config, RunDirectory.create(config.run_dir, config))
+    trainer.train()
+    return trainer
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("family", list(FAMILIES))
+def test_every_arm_of_a_family_makes_as_many_ppo_updates_as_plain_ppo(tmp_path, family):
+    """Over one budget (128 steps: 2 rollouts of 64) every method makes plain PPO's 2 x 2
+    minibatch updates; a warm-up of random actions runs before step 0 and is not charged."""
+    reference = train_arm(tmp_path, "Frostbite", "ppo", {})
+    assert policy_steps(reference) == 2 * 2 and reference.warmup_steps == 0
+    for method, options in FAMILIES[family].items():
+        trainer = train_arm(tmp_path, "Frostbite", method, options)
+        assert policy_steps(trainer) == policy_steps(reference), method
+        assert trainer.global_step == reference.global_step == 128, method
+        rows = trainer.run.metrics_log().rows()
+        assert [int(r["global_step"]) for r in rows] == [64, 128], method
+        # Phase 1 is AEP's own training, in its budget; its random-collection ablation and the
+        # baselines act at random before step 0.
+        warmup = 0 if family == "aep" and method != "aep-random-collection" else 64
+        assert {int(r["warmup_steps"]) for r in rows} == {warmup}, method
+        assert trainer.run.provenance()["warmup_steps"] == trainer.warmup_steps, method
+
+
+@pytest.mark.slow
+def test_aep_and_its_random_collection_ablation_cluster_the_same_number_of_clips(tmp_path):
+    """They differ only in who acts in phase 1: the same clips counted, the same PPO updates,
+    and phase 2 from the same number of clips (no patience ending one of them early)."""
+    options = {**TINY_AEP, "max_collected": 1_000}
+    aep = train_arm(tmp_path, "Frostbite", "aep", options)
+    ablation = train_arm(tmp_path, "Frostbite", "aep-random-collection", options)
+    assert aep.reward.collected_steps == ablation.reward.collected_steps == 64
+    assert aep.reward.phase == ablation.reward.phase == PREDICT
+    assert policy_steps(aep) == policy_steps(ablation) == 4
+    assert (aep.warmup_steps, ablation.warmup_steps) == (0, 64)
+
+
+@pytest.mark.slow
+def test_billiard_arms_make_equal_updates_and_the_random_reference_none(tmp_path):
+    counts = {
+        method: policy_steps(train_arm(tmp_path, "Billiard", method, options))
+        # AEP in phase 1 all along: the table's first steps may be silent.
+        for method, options in {
+            "aep": {**TINY_AEP, "collect_steps": 1_000},
+            "rnd": SMALL_BASELINE,
+            "ppo": {},
+        }.items()
+    }
+    assert counts == {"aep": 4, "rnd": 4, "ppo": 4}
+    random = train_arm(tmp_path, "Billiard", "random", {})
+    assert policy_steps(random) == 0 and random.global_step == 128
+    assert all(p.grad is None for p in random.policy.parameters())
+
+
+def test_warm_up_episodes_are_never_scored_and_scored_ones_start_afresh(tmp_path):
+    """On 3-step episodes, a baseline's 64-step warm-up finishes many episodes: none reaches
+    episodes.csv, and each env's logged episodes start at the run's step 0 (a reset after the
+    warm-up), so they all have the full length 3."""
+    config = tiny_config(tmp_path, method="rnd", steps=64, reward_options=SMALL_BASELINE)
+    trainer = Trainer(config, RunDirectory.create(config.run_dir, config), envs=counting_envs())
+    trainer.train()
+    assert trainer.warmup_steps == 64
+    episodes = trainer.run.episodes_log().rows()
+    # 32 steps per env from a fresh start: episodes end at steps 3, 6, ..., 30 of each env.
+    assert len(episodes) == 2 * 10
+    assert {int(row["length"]) for row in episodes} == {3}
+    assert max(int(row["global_step"]) for row in episodes) <= 64
+
+
 # ------------------------------------------------------------------ sound baselines
 @pytest.mark.parametrize("name", ["icm-sound", "rf-sound", "disagreement-sound"])
 def test_forward_models_hear_the_clip_of_s_t_not_the_outcome(name):

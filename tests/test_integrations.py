@@ -82,7 +82,10 @@ def test_sb3_a2c_with_rnd_adds_intrinsic_to_extrinsic_rewards():
     )
     model = A2C("CnnPolicy", env, n_steps=16, seed=0, device="cpu")
     model.learn(96, callback=callback)
-    assert not callback.module.random_actions  # past its warm-up
+    # RND's warm-up (a 32-step rollout of random actions) ran before SB3's step 0: SB3 trained
+    # on its 96 steps, 3 rollouts, 3 updates, as it would with any other method.
+    assert callback.module.warmup_steps == 32 and not callback.module.random_actions
+    assert model.num_timesteps == 96 and model._n_updates == 3
     assert len(model.ep_info_buffer) >= 2  # episodes of 20 steps reached SB3's monitor
     assert np.isfinite(model.rollout_buffer.rewards).all()
     env.close()
@@ -109,8 +112,8 @@ def test_vector_wrapper_gives_a_reward_every_step_and_learns_every_n():
         learn_every=8,
         reward_options={"init_steps": 16, "feature_dim": 32, "hidden_dim": 32},
     )
-    envs.reset(seed=0)
-    assert envs.random_actions  # RND's warm-up asks for random actions
+    envs.reset(seed=0)  # runs RND's 16-step warm-up first: random actions, before step 0
+    assert not envs.module.random_actions and envs.module.warmup_steps == 16
     learned, rewards = [], []
     for step in range(1, 33):
         _, reward, _, _, info = envs.step(envs.action_space.sample())
@@ -119,8 +122,7 @@ def test_vector_wrapper_gives_a_reward_every_step_and_learns_every_n():
         if "intrinsic_metrics" in info:
             learned.append(step)
     assert learned == [8, 16, 24, 32]
-    assert not envs.random_actions
-    assert np.abs(np.stack(rewards[-8:])).sum() > 0  # past the warm-up the rewards are real
+    assert np.abs(np.stack(rewards)).sum(1).all()  # past the warm-up: every step is rewarded
     envs.close()
 
 
@@ -155,7 +157,7 @@ SMALL_OPTIONS = {
 }
 
 
-@pytest.mark.parametrize("method", sorted(m for m in REWARDS if m != "ppo"))
+@pytest.mark.parametrize("method", sorted(m for m in REWARDS if m not in ("ppo", "random")))
 def test_every_method_runs_through_the_sb3_callback(method):
     options = SMALL_OPTIONS.get(method, {"init_steps": 32, "feature_dim": 32, "hidden_dim": 32})
     env = HearingVecEnv("Frostbite", num_envs=2, seed=0)
@@ -163,4 +165,12 @@ def test_every_method_runs_through_the_sb3_callback(method):
     model = PPO("CnnPolicy", env, n_steps=16, batch_size=32, n_epochs=1, seed=0, device="cpu")
     model.learn(96, callback=callback)
     assert np.isfinite(model.rollout_buffer.rewards).all()
+    env.close()
+
+
+def test_the_random_policy_reference_is_no_reward_for_sb3():
+    env = HearingVecEnv("Frostbite", num_envs=2, seed=0)
+    model = PPO("CnnPolicy", env, n_steps=16, batch_size=32, n_epochs=1, seed=0, device="cpu")
+    with pytest.raises(ValueError, match="'random' is the random-policy reference"):
+        model.learn(32, callback=IntrinsicRewardCallback("random"))
     env.close()

@@ -4,6 +4,7 @@ process: checkpoints, TensorBoard after resume, locks, env workers, half-written
 from __future__ import annotations
 
 import json
+import re
 import resource
 import shutil
 import signal
@@ -262,9 +263,18 @@ def assert_same_run(first: RunDirectory, second: RunDirectory) -> None:
         # episodes: at update 2 (64 steps per env) the envs are 4 steps into their second
         # segment, AEP in its phase 2.
         ("Frostbite", "aep", 2, {"torch_threads": 2, "env_options": {"max_episode_steps": 30}}),
-        # Billiard's PyBullet world, and impact sounds still ringing at the checkpoint; RND
-        # still in its random warm-up at update 1.
-        ("Billiard", "rnd", 1, {"vectorization": "sync", "env_options": {"max_episode_steps": 40}}),
+        # Billiard's PyBullet world, and impact sounds still ringing at the checkpoint; RND's
+        # random warm-up before step 0.
+        (
+            "Billiard",
+            "rnd",
+            1,
+            {
+                "vectorization": "sync",
+                "env_options": {"max_episode_steps": 40},
+                "reward_options": {"init_steps": 64, "feature_dim": 32, "hidden_dim": 32},
+            },
+        ),
     ],
     ids=["atari-aep", "billiard-rnd"],
 )
@@ -282,6 +292,9 @@ def test_a_resumed_run_is_the_run_it_would_have_been(
         Trainer(replace(config, run_dir=str(resumed.path)), resumed, resume=True).train()
     assert len(straight.episodes_log().rows()) >= 4  # episodes ended before and after update 1
     assert_same_run(straight, resumed)
+    (resume,) = resumed.provenance()["resumes"]
+    assert resume["exact"] and resume["reason"] is None
+    assert (resume["update"], resume["global_step"]) == (resume_at, resume_at * 64)
 
 
 def flip_first_action(state: dict) -> None:
@@ -317,6 +330,8 @@ def test_envs_that_cannot_replay_resume_with_fresh_episodes(tamper, reason, tmp_
     with pytest.warns(UserWarning, match=rf"resuming with fresh episodes \({reason}"):
         Trainer(config, RunDirectory.open(run.path), resume=True).train()
     assert [int(row["update"]) for row in run.metrics_log().rows()] == [1, 2]
+    (resume,) = run.provenance()["resumes"]  # the report lists the run as resumed inexactly
+    assert not resume["exact"] and re.match(reason, resume["reason"])
 
 
 @pytest.mark.slow

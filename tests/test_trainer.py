@@ -16,6 +16,7 @@ import pytest
 import torch
 from rollouts import StatelessReward
 
+import noisy_agents
 from noisy_agents.agent.networks import ActorCritic
 from noisy_agents.agent.normalization import IntrinsicRewardNormalizer
 from noisy_agents.agent.ppo import PPOSettings, gae, ppo_update
@@ -341,7 +342,8 @@ def test_a_bfloat16_run_computes_its_reward_networks_in_bfloat16_too(tmp_path):
     assert TrainConfig.load(run.config_path).reward_options["precision"] == "bfloat16"
     assert computed and set(computed) == {torch.bfloat16}
     rewards = [float(row["intrinsic_reward_mean"]) for row in run.metrics_log().rows()]
-    assert rewards[0] == 0.0 and 0 < rewards[1] < float("inf")
+    # The warm-up ran before step 0: both updates are rewarded.
+    assert all(0 < reward < float("inf") for reward in rewards) and len(rewards) == 2
 
 
 def test_a_reward_option_precision_unlike_the_runs_is_refused(tmp_path):
@@ -694,3 +696,20 @@ def test_aep_phase_one_ends_early_when_clusters_stop_growing():
         aep.update(batch)
     # Patience of 200 steps ran out in the second 128-step batch, long before 10,000 steps.
     assert aep.metrics()["phase"] == PREDICT and aep.collected_steps == 256
+
+
+def test_every_run_records_its_code_libraries_and_machine(tmp_path):
+    run = train(tiny_config(tmp_path, method="ppo", steps=64))
+    provenance = run.provenance()
+    source = Path(noisy_agents.__file__).parent
+    head = subprocess.run(
+        ["git", "-C", str(source), "rev-parse", "HEAD"], capture_output=True, text=True
+    ).stdout.strip()
+    assert provenance["git_commit"] == (head or None)
+    assert isinstance(provenance["git_dirty"], bool)
+    assert provenance["packages"]["torch"] == torch.__version__
+    assert {"ale-py", "gymnasium", "numpy"} <= set(provenance["packages"])
+    assert provenance["cpu"] and provenance["precision"] == "float32"
+    assert provenance["device"] == "cpu" and provenance["resumes"] == []
+    assert provenance["warmup_steps"] == 0
+    assert provenance["package_version"] == noisy_agents.__version__

@@ -23,7 +23,7 @@ from noisy_agents.config import (
     preset,
 )
 from noisy_agents.errors import UserError
-from noisy_agents.experiments.aggregate import run_summary
+from noisy_agents.experiments.aggregate import CURVE_KINDS, run_summary
 
 
 def parse_key_values(pairs: list[str], flag: str) -> dict[str, Any]:
@@ -395,9 +395,7 @@ def build_parser() -> argparse.ArgumentParser:
     plot = commands.add_parser("plot", help="learning curves of run directories (mean +- std)")
     plot.add_argument("run_dirs", nargs="+", metavar="DIR")
     plot.add_argument("--out", required=True, type=file_path, help="PNG file")
-    plot.add_argument(
-        "--kind", choices=("auto", "return", "intrinsic", "collisions"), default="auto"
-    )
+    plot.add_argument("--kind", choices=("auto", *CURVE_KINDS), default="auto")
     plot.set_defaults(run=run_plot)
 
     report = commands.add_parser("report", help="markdown tables and plots of a sweep")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -12,6 +13,7 @@ from noisy_agents.agent.networks import ActorCritic
 from noisy_agents.agent.trainer import make_policy
 from noisy_agents.envs import make_single_env
 from noisy_agents.errors import UserError
+from noisy_agents.rewards import reward_class
 from noisy_agents.runs import RunDirectory
 
 
@@ -33,11 +35,21 @@ def load_policy(run: RunDirectory, env_name: str, num_actions: int) -> ActorCrit
     return policy.eval()
 
 
-def _act(policy: ActorCritic, image: np.ndarray, generator: torch.Generator) -> int:
-    """The policy's action for one observation, drawn as in training."""
-    with torch.no_grad():
-        action, _, _, _ = policy.act(torch.from_numpy(image)[None], generator=generator)
-    return int(action.item())
+def load_actor(run: RunDirectory, env_name: str, num_actions: int, seed: int) -> Callable:
+    """How the run acts on one image observation: its saved policy's action, drawn as in
+    training, or a uniform one for the random-policy reference (method ``random``)."""
+    if not reward_class(run.config().method).trains_policy:
+        rng = np.random.default_rng(seed)
+        return lambda image: int(rng.integers(num_actions))
+    policy = load_policy(run, env_name, num_actions)
+    generator = torch.Generator().manual_seed(seed)
+
+    def act(image: np.ndarray) -> int:
+        with torch.no_grad():
+            action, _, _, _ = policy.act(torch.from_numpy(image)[None], generator=generator)
+        return int(action.item())
+
+    return act
 
 
 def evaluate_run(run_dir: str | Path, episodes: int, seed: int, max_steps: int) -> dict[str, Any]:
@@ -45,12 +57,11 @@ def evaluate_run(run_dir: str | Path, episodes: int, seed: int, max_steps: int) 
     run = RunDirectory.open(run_dir)
     config = run.config()
     env = make_single_env(config.env, **{**config.env_options, "max_episode_steps": max_steps})
-    policy = load_policy(run, config.env, int(env.action_space.n))
-    generator = torch.Generator().manual_seed(seed)
+    act = load_actor(run, config.env, int(env.action_space.n), seed)
     returns, lengths = [], []
     obs, _ = env.reset(seed=seed)
     while len(returns) < episodes:
-        obs, _, terminated, truncated, info = env.step(_act(policy, obs["image"], generator))
+        obs, _, terminated, truncated, info = env.step(act(obs["image"]))
         if terminated or truncated:
             returns.append(float(info["episode"]["r"]))
             lengths.append(int(info["episode"]["l"]))
@@ -76,12 +87,11 @@ def record_run(run_dir: str | Path, out: str | Path, steps: int, seed: int) -> P
     run = RunDirectory.open(run_dir)
     config = run.config()
     env = make_single_env(config.env, render_mode="rgb_array", **config.env_options)
-    policy = load_policy(run, config.env, int(env.action_space.n))
-    generator = torch.Generator().manual_seed(seed)
+    act = load_actor(run, config.env, int(env.action_space.n), seed)
     obs, _ = env.reset(seed=seed)
     frames, audio = [], []
     for _ in range(steps):
-        obs, _, terminated, truncated, _ = env.step(_act(policy, obs["image"], generator))
+        obs, _, terminated, truncated, _ = env.step(act(obs["image"]))
         frames.append(env.render())
         audio.append(obs["sound"])
         if terminated or truncated:

@@ -4,6 +4,7 @@ Layout::
 
     config.json          everything needed to rerun (a TrainConfig, every method and env option
                          resolved: defaults filled in)
+    provenance.json      the code, libraries and machine that trained it, and each resume
     metrics.csv          one row per update
     episodes.csv         one row per finished episode
     tb/                  TensorBoard scalars
@@ -16,6 +17,7 @@ from __future__ import annotations
 import csv
 import fcntl
 import io
+import json
 import math
 import os
 import sys
@@ -36,6 +38,8 @@ DONE_MARKER = "done"
 FAILURE_CHECKPOINT = "failure.pt"
 #: Held (``flock``) by the process that trains a run, so that no second one writes to it.
 LOCK_FILE = ".lock"
+#: What trained the run (``noisy_agents.provenance``).
+PROVENANCE_FILE = "provenance.json"
 #: Keys every training checkpoint has.
 CHECKPOINT_KEYS = {"config", "update", "global_step", "policy", "optimizer", "reward", "rng"}
 
@@ -117,6 +121,7 @@ class RunDirectory:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self.config_path = self.path / "config.json"
+        self.provenance_path = self.path / PROVENANCE_FILE
         self.checkpoints = self.path / "checkpoints"
         self.events = self.path / "events"
         self.tensorboard = self.path / "tb"
@@ -141,8 +146,8 @@ class RunDirectory:
         try:
             for directory in (run.path, run.checkpoints, run.events, run.tensorboard):
                 directory.mkdir(parents=True, exist_ok=True)
-            for log in (run.path / "metrics.csv", run.path / "episodes.csv"):
-                log.unlink(missing_ok=True)  # a failed start's partial logs
+            for log in (run.path / "metrics.csv", run.path / "episodes.csv", run.provenance_path):
+                log.unlink(missing_ok=True)  # a failed start's partial files
             config.resolved().save(run.config_path)
         except OSError as exc:
             raise UserError(f"cannot write the run directory {run.path}: {exc.strerror}") from None
@@ -190,6 +195,28 @@ class RunDirectory:
     def config(self) -> TrainConfig:
         """The run's config.json."""
         return TrainConfig.load(self.config_path)
+
+    def write_provenance(self, provenance: dict[str, Any]) -> None:
+        """Write ``provenance.json`` (atomically: a reader never sees half of it)."""
+        temporary = self.provenance_path.with_suffix(".tmp")
+        temporary.write_text(json.dumps(provenance, indent=2) + "\n")
+        os.replace(temporary, self.provenance_path)
+
+    def provenance(self) -> dict[str, Any] | None:
+        """``provenance.json``, or ``None`` for a run that has none (it predates them) or whose
+        file is unreadable."""
+        try:
+            provenance = json.loads(self.provenance_path.read_text())
+        except (OSError, json.JSONDecodeError):
+            return None
+        return provenance if isinstance(provenance, dict) else None
+
+    def record_resume(self, resume: dict[str, Any]) -> None:
+        """Add a resume (``noisy_agents.provenance.resume_record``) to ``provenance.json``; a
+        run without one gets a file that says its start was not recorded."""
+        provenance = self.provenance() or {"started": None, "resumes": []}
+        provenance.setdefault("resumes", []).append(resume)
+        self.write_provenance(provenance)
 
     def metrics_log(self) -> CsvLog:
         """The per-update log, ``metrics.csv``."""

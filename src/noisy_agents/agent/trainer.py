@@ -1,5 +1,9 @@
 """The training loop: collect a rollout, reward it, update the reward module, then PPO.
 
+Before step 0 the reward module gets the random-action rollouts it asks for (a baseline's
+observation statistics, ``aep-random-collection``'s clips: ``rewards.random_rollouts.warm_up``),
+never charged to ``--steps`` and never scored, so every arm makes the same PPO updates.
+
 Read top to bottom, as CleanRL's ``ppo_atari.py``; every hyper-parameter is in ``TrainConfig``.
 """
 
@@ -36,7 +40,9 @@ from noisy_agents.envs import (
 from noisy_agents.envs.replay import is_record
 from noisy_agents.errors import UserError
 from noisy_agents.nn import FRAME_DTYPES
+from noisy_agents.provenance import resume_record, run_provenance
 from noisy_agents.rewards import EnvSpec, Transitions, make_reward, reward_class
+from noisy_agents.rewards.random_rollouts import warm_up
 from noisy_agents.runs import RunDirectory
 
 #: What a resume that cannot replay its envs (see ``envs/replay.py``) still continues.
@@ -154,6 +160,8 @@ class Trainer:
             config.method, spec, self.device, config.seed, **self.config.reward_options
         )
         self.streams = value_streams(config)
+        #: ``random``: uniform actions throughout, and no PPO update.
+        self.acts_randomly = not self.reward.trains_policy
         self.policy = make_policy(config, spec.num_actions).to(self.device)
         # fused: one kernel per tensor instead of several; the same update rule.
         self.optimizer = torch.optim.Adam(
@@ -174,11 +182,14 @@ class Trainer:
 
         self.update = 0
         self.global_step = 0
+        #: Random-action steps of the reward module's warm-up, before step 0 (not in global_step).
+        self.warmup_steps = 0
         self.recent_returns: deque[float] = deque(maxlen=RETURN_WINDOW)
         #: The observation the envs stand at: (images, sounds), one row per env.
         self.next_observation: tuple[torch.Tensor, torch.Tensor]
         if resume:
-            self._restore(run.load_checkpoint())
+            exact_reason = self._restore(run.load_checkpoint())
+            run.record_resume(resume_record(self.update, self.global_step, exact_reason))
         else:
             self._observe(self.envs.reset()[0])
         self.reward_stage = self.reward.reward_stage
@@ -214,7 +225,6 @@ class Trainer:
             pin_memory=self.device.type == "cuda",
         )
 
-        next_image, next_sound = self.next_observation
         progress = tqdm(
             total=config.steps,
             initial=self.global_step,
@@ -222,12 +232,14 @@ class Trainer:
             disable=not config.progress,
             dynamic_ncols=True,
         )
-        # Steps/s covers whole iterations (rollout, rewards, update, logging, checkpoint), so that
-        # it compares with other trainers' wall-clock rates.
-        last_tick = time.perf_counter()
         try:
+            if self.update == 0:
+                self._warm_up()
+            next_image, next_sound = self.next_observation
+            # Steps/s covers whole iterations (rollout, rewards, update, logging, checkpoint), so
+            # that it compares with other trainers' wall-clock rates; not the warm-up.
+            last_tick = time.perf_counter()
             while self.update < config.num_updates:
-                random_policy = self.reward.random_actions
                 if config.anneal_lr:
                     fraction = 1.0 - self.update / config.num_updates
                     self.optimizer.param_groups[0]["lr"] = fraction * config.learning_rate
@@ -237,7 +249,7 @@ class Trainer:
                     rollout.observations[t] = next_image
                     rollout.observation_sounds[t] = next_sound
                     with torch.inference_mode():
-                        if random_policy:
+                        if self.acts_randomly:
                             action = torch.from_numpy(
                                 self.action_rng.integers(0, self.spec.num_actions, E)
                             )
@@ -275,9 +287,9 @@ class Trainer:
                 )
                 module_metrics = self.reward.metrics()
 
-                # 3. PPO on the rollout (a random-policy rollout only feeds the reward module).
+                # 3. PPO on the rollout (the random-policy reference learns nothing).
                 losses: dict[str, float] = {}
-                if not random_policy:
+                if not self.acts_randomly:
                     losses = self._ppo(rollout, batch, next_image, intrinsic_raw)
                 if self.reward.reward_stage != self.reward_stage:
                     # From the next rollout on the reward is another one (say AEP's phase 2) with
@@ -319,6 +331,20 @@ class Trainer:
         return self.run.path
 
     # ------------------------------------------------------------------------- the pieces
+    def _warm_up(self) -> None:
+        """The reward module's random-action rollouts, before step 0; then the scored episodes
+        start afresh, from the env seeds an arm without a warm-up starts from. Writes the run's
+        provenance, which records the warm-up's length."""
+        self.warmup_steps = warm_up(
+            self.reward, self.envs, self.config.rollout_steps, self.action_rng
+        )
+        if self.warmup_steps:
+            self.envs.reset(seed=env_seeds(self.config.seed, self.config.num_envs))
+            self._observe(self.envs.reset()[0])
+        if self.reward.random_actions:
+            raise UserError(f"method '{self.config.method}' still asks for random actions")
+        self.run.write_provenance(run_provenance(self.config, self.device, self.warmup_steps))
+
     def _end_episodes(self, t, ended, terminated, truncated, info, rollout: Rollout) -> None:
         """Log finished episodes; put the true final observation in place of the reset one."""
         final_obs = info["final_obs"]
@@ -430,6 +456,7 @@ class Trainer:
             "update": self.update,
             "global_step": self.global_step,
             "sps": sps,
+            "warmup_steps": self.warmup_steps,
             "intrinsic_reward_mean": intrinsic_raw.mean().item(),
             "extrinsic_return_mean": float(np.mean(returns)) if returns else math.nan,
             **module_metrics,
@@ -454,6 +481,7 @@ class Trainer:
             "config": self.config.to_dict(),
             "update": self.update,
             "global_step": self.global_step,
+            "warmup_steps": self.warmup_steps,
             "policy": self.policy.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "reward": self.reward.state_dict(),
@@ -471,7 +499,9 @@ class Trainer:
             },
         }
 
-    def _restore(self, state: dict[str, Any]) -> None:
+    def _restore(self, state: dict[str, Any]) -> str | None:
+        """Continue from a checkpoint; returns why the episodes could not be replayed
+        (``None``: the resume is exact)."""
         try:
             changed = self.config.differences(TrainConfig.from_dict(state["config"]))
         except (UserError, TypeError):
@@ -489,6 +519,7 @@ class Trainer:
             raise UserError(f"the checkpoint does not fit this run's models ({exc})") from None
         self.normalizer.load_state_dict(state["normalizer"])
         self.update, self.global_step = int(state["update"]), int(state["global_step"])
+        self.warmup_steps = int(state.get("warmup_steps", 0))
         self.recent_returns.extend(state["recent_returns"])
         rng = state["rng"]
         torch.set_rng_state(rng["torch"])
@@ -501,7 +532,7 @@ class Trainer:
         np.random.set_state((name, np.array(keys, dtype=np.uint32), position, has_gauss, cached))
         random.setstate(rng["python"])
         self.action_rng.bit_generator.state = rng["actions"]
-        self._restore_envs(state.get("envs"))
+        return self._restore_envs(state.get("envs"))
 
     def _env_state(self) -> dict[str, list[Any]]:
         """What an exact resume needs of the envs: each one's replay record, and a digest of the
@@ -512,9 +543,9 @@ class Trainer:
             records = [None] * self.config.num_envs
         return {"records": records, "digests": observation_digests(*self.next_observation)}
 
-    def _restore_envs(self, saved: dict[str, list[Any]] | None) -> None:
+    def _restore_envs(self, saved: dict[str, list[Any]] | None) -> str | None:
         """Replay the envs to where they stood at the checkpoint; where that is not possible,
-        start fresh episodes (seeded by the update) and say why."""
+        start fresh episodes (seeded by the update) and say why (returned; ``None``: replayed)."""
         malformed = "the checkpoint's env records are malformed"
         known = saved if isinstance(saved, dict) else {}
         records, digests = known.get("records"), known.get("digests")
@@ -536,11 +567,12 @@ class Trainer:
             replayed = observation_digests(*self.next_observation)
             differ = [i for i, digest in enumerate(digests) if digest != replayed[i]]
             if not differ:
-                return
+                return None
             reason = f"env(s) {', '.join(map(str, differ))} replayed to other observations"
         warnings.warn(RESUMED_EPISODES.format(reason=reason), stacklevel=3)
         seeds = env_seeds(self.config.seed, self.config.num_envs, self.update)
         self._observe(self.envs.reset(seed=seeds)[0])
+        return reason
 
 
 def explained_variance(predicted: torch.Tensor, target: torch.Tensor) -> float:

@@ -186,6 +186,8 @@ def run_sweep(
             results[spec.name] = RunResult(spec.name, "skipped", _marked_steps(run_dir), 0.0)
         else:
             todo.append(spec)
+    # Seed by seed: a sweep stopped part-way has every arm at the same number of seeds.
+    todo.sort(key=lambda spec: spec.config.seed)
     print(
         f"sweep {sweep.name}: {len(sweep.runs)} runs ({sweep.total_steps():,} agent steps), "
         f"{len(results)} finished before, {len(todo)} to train, in {out_dir}",

@@ -18,11 +18,14 @@ our trainer does (running std of the per-env discounted intrinsic return), write
 buffer's rewards (replacing them, or added with ``int_coef`` to the extrinsic ones) and
 recomputes SB3's returns and advantages.
 
+The random-action rollouts a module asks for (a baseline's warm-up, ``aep-random-collection``'s
+phase 1) run when training starts, before SB3's first step, as in our trainer
+(:func:`~noisy_agents.rewards.random_rollouts.warm_up`): they are not in ``num_timesteps``, are
+never scored, and SB3 makes the same updates with any method.
+
 Differences from our trainer, by SB3's design: one value head, so intrinsic + extrinsic rewards
 are summed into one episodic stream (ours: two heads, intrinsic non-episodic); intrinsic-only
-returns are made non-episodic by ignoring episode starts when the advantages are recomputed; and
-rollouts a module wants collected at random (a baseline's warm-up, ``aep-random-collection``'s
-phase 1) are collected by the current policy, which is near-uniform at the start.
+returns are made non-episodic by ignoring episode starts when the advantages are recomputed.
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ from typing_extensions import override
 from noisy_agents.agent.normalization import IntrinsicRewardNormalizer
 from noisy_agents.envs import make
 from noisy_agents.rewards import EnvSpec, IntrinsicReward, Transitions, make_reward
+from noisy_agents.rewards.random_rollouts import warm_up
 
 
 class HearingVecEnv(VecEnv):
@@ -160,6 +164,11 @@ class IntrinsicRewardCallback(BaseCallback):
         self.module = make_reward(
             self.method, spec, self.model.device, self.seed, **self.reward_options
         )
+        if not self.module.trains_policy:
+            raise ValueError(
+                f"'{self.method}' is the random-policy reference, not a reward: compare with "
+                "noisy-agents train --method random"
+            )
         self.normalizer = IntrinsicRewardNormalizer(env.num_envs, self.model.gamma)
         if self._pending_state is not None:
             self._load_state(self._pending_state)
@@ -167,6 +176,14 @@ class IntrinsicRewardCallback(BaseCallback):
         self._heard = np.zeros((env.num_envs, spec.sound_samples), dtype=np.float32)
         self._steps: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._stage = self.module.reward_stage
+
+    def _on_training_start(self) -> None:
+        hearing = self.training_env.unwrapped
+        rng = np.random.default_rng(self.seed)
+        if warm_up(self.module, hearing.envs, self.model.n_steps, rng):
+            # The scored episodes start afresh after the warm-up, as in our trainer.
+            self.model._last_obs = self.training_env.reset()
+            self.model._last_episode_starts = np.ones(self.training_env.num_envs, dtype=bool)
 
     def _on_rollout_start(self) -> None:
         self._steps = []

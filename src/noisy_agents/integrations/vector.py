@@ -11,6 +11,7 @@ from typing_extensions import override
 
 from noisy_agents.agent.normalization import IntrinsicRewardNormalizer
 from noisy_agents.rewards import EnvSpec, Transitions, make_reward
+from noisy_agents.rewards.random_rollouts import warm_up
 
 
 class IntrinsicRewardVectorWrapper(VectorWrapper):
@@ -24,8 +25,10 @@ class IntrinsicRewardVectorWrapper(VectorWrapper):
     statistics restart when the module's reward changes kind, as AEP's phase switch), then
     ``info["intrinsic_reward"]`` holds them, and the returned reward is ``int_coef`` times them
     (``intrinsic_only``) or the extrinsic reward plus that. ``info["intrinsic_metrics"]`` holds
-    the module's losses on the steps it learned. :attr:`random_actions` says when the module
-    asks for uniformly random actions (a baseline's warm-up): the loop decides whether to obey.
+    the module's losses on the steps it learned. The first :meth:`reset` runs the random-action
+    rollouts the module asks for (a baseline's warm-up:
+    :func:`~noisy_agents.rewards.random_rollouts.warm_up`, ``learn_every`` steps each) before
+    the caller's first step, as our trainer does.
     """
 
     def __init__(
@@ -51,18 +54,15 @@ class IntrinsicRewardVectorWrapper(VectorWrapper):
         self.int_coef = int_coef
         self.intrinsic_only = intrinsic_only
         self.gamma = gamma
+        self.seed = seed
         self.normalizer = IntrinsicRewardNormalizer(env.num_envs, gamma)
         self._stage = self.module.reward_stage
         self._pending: list[Transitions] = []
         self._last_obs: dict[str, np.ndarray] | None = None
 
-    @property
-    def random_actions(self) -> bool:
-        """Whether the reward module asks for random actions now (AEP's random collection)."""
-        return self.module.random_actions
-
     @override
     def reset(self, **kwargs: Any):
+        warm_up(self.module, self.env, self.learn_every, np.random.default_rng(self.seed))
         obs, info = self.env.reset(**kwargs)
         self._last_obs = {"image": obs["image"], "sound": np.zeros_like(obs["sound"])}
         return obs, info

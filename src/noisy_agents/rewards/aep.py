@@ -4,9 +4,11 @@ Phase 1 (sound clustering): each new clip's sound textures, standardised by runn
 (:class:`SoundFeatureSpace`), are compared with online cluster centres; the reward is the distance
 to the nearest one (``min_i ||phi - c_i||``).
 A clip farther than ``novelty_threshold`` from every centre opens a new cluster, otherwise it
-moves its nearest centre. Phase 1 ends when the number of clusters has not grown for
-``patience_steps`` agent steps, or after ``collect_steps``; K-means (k-means++) on the collected
-features then defines the event classes.
+moves its nearest centre. Phase 1 ends after ``collect_steps`` (whole rollouts: 10,240 clips at
+the defaults), or, if ``patience_steps`` is set, once the number of clusters has not grown for
+that long; K-means (k-means++) on the collected features then defines the event classes. A
+phase 1 that heard fewer than two distinct sounds stops the run (:class:`DeafPhaseError`):
+its event classes would be one, and the reward zero for the rest of the run.
 
 Phase 2 (event prediction): a 3-layer CNN encoder of the image and a 2-layer MLP over
 [encoding, one-hot action] predict the event class of the clip the step produces; the reward is
@@ -38,6 +40,12 @@ from noisy_agents.rewards.registry import register
 from noisy_agents.rewards.sound import BatchSoundFeatures
 
 COLLECT, PREDICT = 1, 2
+
+
+class DeafPhaseError(UserError):
+    """Phase 1 heard fewer than two distinct sounds: no event classes to predict."""
+
+
 EXAMPLES_PER_EVENT = 6
 #: Half the widths of the policy's torso: a third of its cost, so AEP trains at >= 0.85 x PPO's
 #: speed (docs/aep.md has the measurements).
@@ -244,7 +252,9 @@ class AEPOptions(NetworkOptions):
     """AEP's options; how the defaults were chosen is in ``docs/aep.md``."""
 
     collect_steps: int = option(10_000, "phase-1 budget in agent steps (the paper: about 10K)")
-    patience_steps: int = option(4_096, "phase 1 ends once the clusters stop growing this long")
+    patience_steps: int = option(
+        0, "end phase 1 once the clusters stop growing this long (0: never, as the paper)"
+    )
     novelty_threshold: float = option(1.2, "distance beyond which a clip opens a new cluster")
     max_clusters: int = option(64, "cap on online clusters")
     max_events: int = option(16, "cap on K, the number of event classes (>= 2)")
@@ -262,7 +272,6 @@ class AEPOptions(NetworkOptions):
         super().check()
         counts = (
             "collect_steps",
-            "patience_steps",
             "max_clusters",
             "max_collected",
             "encoder_dim",
@@ -273,6 +282,8 @@ class AEPOptions(NetworkOptions):
         for name in counts:
             if getattr(self, name) < 1:
                 raise UserError(f"{name} must be a positive integer, got {getattr(self, name)}")
+        if self.patience_steps < 0:
+            raise UserError(f"patience_steps must be >= 0 (0: off), got {self.patience_steps}")
         if self.max_events < 2:
             raise UserError(f"max_events must be at least 2, got {self.max_events}")
         self.positive("novelty_threshold", "learning_rate")
@@ -380,13 +391,23 @@ class AuditoryEventPrediction(IntrinsicReward):
 
     # --------------------------------------------------------------------- phases
     def _saturated(self) -> bool:
-        return (
-            self.collected_steps >= self.options.collect_steps
-            or self.clusters.steps_since_growth >= self.options.patience_steps
+        patience = self.options.patience_steps
+        return self.collected_steps >= self.options.collect_steps or (
+            patience > 0 and self.clusters.steps_since_growth >= patience
         )
 
     def _end_collection(self) -> None:
-        """Freeze the sound-feature space, define the targets in it, build the predictor."""
+        """Freeze the sound-feature space, define the targets in it, build the predictor.
+
+        Raises :class:`DeafPhaseError` if phase 1's clips hold fewer than two distinct sounds."""
+        distinct = len(np.unique(self.clusters.collected.round(4), axis=0))
+        if distinct < 2:
+            raise DeafPhaseError(
+                f"{self.name} heard {distinct} distinct sound(s) in its {self.collected_steps:,} "
+                "phase-1 steps (a silent env, or sounds too quiet to tell apart): with fewer than "
+                "2 event classes its reward would be 0 for the rest of the run. Check the env's "
+                "sound with 'noisy-agents sounds ENV', or raise --reward-option collect_steps"
+            )
         space = self.clusters.space
         self.event_mean = space.mean().float()
         self.event_scale = space.scale().float()

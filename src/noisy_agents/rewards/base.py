@@ -8,8 +8,10 @@ A trainer calls, once per rollout::
 and checkpoints ``module.state_dict()``. A loop that needs a reward every step may call
 ``compute`` on each step's transitions and ``update`` on their concatenation every N steps
 (``noisy_agents.integrations.vector``); every module supports both. ``module.random_actions``
-asks the trainer to act uniformly at random for the next rollout (used by data-collection
-phases). Modelled on rllte's ``compute(samples)``, with our names.
+asks for rollouts of uniformly random actions *before* training starts (a warm-up of
+statistics, or of clips), which every loop runs through
+:func:`~noisy_agents.rewards.random_rollouts.warm_up` and never charges to the agent's
+budget. Modelled on rllte's ``compute(samples)``, with our names.
 """
 
 from __future__ import annotations
@@ -146,6 +148,8 @@ class IntrinsicReward(ABC):
     uses_sound: ClassVar[bool] = False
     #: Whether the trainer should also optimise the extrinsic reward (plain PPO does).
     extrinsic_only: ClassVar[bool] = False
+    #: Whether the policy learns at all (``random``: uniform actions throughout, no update).
+    trains_policy: ClassVar[bool] = True
 
     def __init__(self, spec: EnvSpec, device: torch.device, seed: int = 0, **options: Any) -> None:
         self.spec = spec
@@ -163,7 +167,9 @@ class IntrinsicReward(ABC):
 
     @property
     def random_actions(self) -> bool:
-        """True while the module wants the next rollout collected by a uniform random policy."""
+        """True while the module wants random-action rollouts before training starts (its
+        warm-up: see :func:`~noisy_agents.rewards.random_rollouts.warm_up`); must become False
+        after finitely many rollouts."""
         return False
 
     @property
@@ -210,3 +216,10 @@ class NoIntrinsicReward(IntrinsicReward):
     @override
     def load_state_dict(self, state: dict[str, Any]) -> None:
         pass
+
+
+class UniformRandomPolicy(NoIntrinsicReward):
+    """The random-policy reference: uniform actions throughout, no learning, the same env
+    protocol, budget and seeds as every other arm (the zero of normalised scores)."""
+
+    trains_policy = False

@@ -9,7 +9,12 @@ from typing import Any, TypeVar
 import torch
 
 from noisy_agents.errors import UserError
-from noisy_agents.rewards.base import EnvSpec, IntrinsicReward, NoIntrinsicReward
+from noisy_agents.rewards.base import (
+    EnvSpec,
+    IntrinsicReward,
+    NoIntrinsicReward,
+    UniformRandomPolicy,
+)
 
 RewardClass = TypeVar("RewardClass", bound=type[IntrinsicReward])
 
@@ -30,6 +35,7 @@ def register(name: str) -> Callable[[RewardClass], RewardClass]:
 
 
 register("ppo")(NoIntrinsicReward)
+register("random")(UniformRandomPolicy)
 
 
 def reward_options(name: str) -> dict[str, Any]:

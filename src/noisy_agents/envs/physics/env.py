@@ -26,6 +26,16 @@ FRAME_SIZE = 84
 #: Physics steps run at reset before the first observation, so that the bodies' first touch of
 #: the felt is neither heard nor seen.
 SETTLE_STEPS = 8
+#: The kinds of contact Billiard counts per episode (their sum is ``collisions``): the agent
+#: hitting an object, objects hitting each other, the agent or an object hitting a cushion, and
+#: anything bouncing on the felt.
+CONTACT_KINDS = (
+    "agent_object_contacts",
+    "object_object_contacts",
+    "agent_cushion_contacts",
+    "object_cushion_contacts",
+    "felt_contacts",
+)
 MAX_OBJECTS = 8
 #: Overall loudness: a full-speed (1 m/s) hit of the agent on a metal object peaks near 0.5.
 SOUND_GAIN = 0.35
@@ -62,8 +72,10 @@ class BilliardEnv(gym.Env[dict[str, np.ndarray], int]):
         "render_modes": ["rgb_array"],
         "render_fps": round(1.0 / STEP_SECONDS),
         "sound_sample_rate": SAMPLE_RATE,
-        # Counted per episode into episodes.csv (envs.counters.EpisodeCounters).
-        "episode_counters": ("collisions",),
+        # Counted per episode into episodes.csv (envs.counters.EpisodeCounters): every audible
+        # contact, and each kind of contact (agent_object_contacts: what the paper's claim is
+        # about, the agent interacting with objects).
+        "episode_counters": ("collisions", *CONTACT_KINDS),
     }
 
     def __init__(
@@ -139,13 +151,33 @@ class BilliardEnv(gym.Env[dict[str, np.ndarray], int]):
 
     def _info(self, collisions: list[Collision]) -> dict[str, Any]:
         position, _ = self.world.agent_state()
+        kinds = [contact_kind(c.body_a.name, c.body_b.name) for c in collisions]
         return {
             "collisions": len(collisions),
+            **{kind: kinds.count(kind) for kind in CONTACT_KINDS},
             "collision_pairs": [(c.body_a.name, c.body_b.name) for c in collisions],
             "collision_materials": [(c.body_a.material, c.body_b.material) for c in collisions],
             "collision_impulses": [c.impulse for c in collisions],
             "agent_position": position[:2].astype(np.float32),
         }
+
+
+def contact_kind(name_a: str, name_b: str) -> str:
+    """Which of :data:`CONTACT_KINDS` a collision between bodies named ``name_a`` and
+    ``name_b`` (:class:`~noisy_agents.envs.physics.world.Body` names) is."""
+    roles = sorted(_role(name) for name in (name_a, name_b))
+    if "felt" in roles:
+        return "felt_contacts"
+    return {
+        ("agent", "object"): "agent_object_contacts",
+        ("object", "object"): "object_object_contacts",
+        ("agent", "cushion"): "agent_cushion_contacts",
+        ("cushion", "object"): "object_cushion_contacts",
+    }[tuple(roles)]
+
+
+def _role(name: str) -> str:
+    return name if name in ("agent", "felt", "cushion") else "object"
 
 
 def _pair_contact_time(hit: Collision) -> float:
