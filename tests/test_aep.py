@@ -10,6 +10,7 @@ import pytest
 import torch
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
+from scipy.io import wavfile
 from test_trainer import tiny_config
 
 from noisy_agents.agent.trainer import Trainer
@@ -144,6 +145,15 @@ def test_phase_switch_and_kmeans_on_real_game_clips(frostbite_batches, tmp_path)
     centres = np.load(tmp_path / "centres.npy")
     assert centres.shape == (metrics["n_events"], aep.sound_features.dim)
     assert (tmp_path / "examples.npz").exists()
+    # A few clips per class as WAV files at the game's rate, the very samples it heard.
+    clips = sorted((tmp_path / "clips").glob("*.wav"))
+    heard = {int(path.stem.split("_")[1]) for path in clips}
+    assert heard == set(labels.unique().tolist()) and len(clips) <= 3 * len(heard)
+    rate, pcm = wavfile.read(clips[0])
+    event, index = (int(part) for part in clips[0].stem.split("_")[1:])
+    original = aep.examples[event][index][1]
+    assert rate == ATARI_SAMPLE_RATE and pcm.dtype == np.int16 and pcm.shape == original.shape
+    np.testing.assert_allclose(pcm / 32767, original, atol=1 / 32767)
 
 
 def test_state_dict_round_trip_through_a_weights_only_checkpoint(frostbite_batches, tmp_path):

@@ -26,6 +26,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 import torch.nn.functional as F
+from scipy.io import wavfile
 from sklearn.cluster import KMeans
 from sklearn.metrics import silhouette_score
 from torch import nn
@@ -47,6 +48,9 @@ class DeafPhaseError(UserError):
 
 
 EXAMPLES_PER_EVENT = 6
+#: Example clips per event class kept as WAV files (``events/clips/``), small enough to commit
+#: with a run (16-bit PCM: about 4 KB a clip) and to play in any browser.
+CLIPS_PER_EVENT = 3
 #: Half the widths of the policy's torso: a third of its cost, so AEP trains at >= 0.85 x PPO's
 #: speed (docs/aep.md has the measurements).
 ENCODER_CHANNELS = (16, 32, 32)
@@ -485,7 +489,9 @@ class AuditoryEventPrediction(IntrinsicReward):
 
     # ------------------------------------------------------------------- artefacts
     def save_artifacts(self, directory: Path) -> None:
-        """``events/centres.npy``, ``events/summary.json`` and ``events/examples.npz``."""
+        """``events/centres.npy``, ``events/summary.json``, ``events/examples.npz`` and the
+        first :data:`CLIPS_PER_EVENT` example clips of each class as
+        ``events/clips/event_<class>_<i>.wav`` at the env's sample rate."""
         directory.mkdir(parents=True, exist_ok=True)
         summary = {
             "phase": self.phase,
@@ -504,6 +510,14 @@ class AuditoryEventPrediction(IntrinsicReward):
                     frames.append(frame)
                     clips.append(clip)
                     events.append(event)
+            clip_dir = directory / "clips"
+            clip_dir.mkdir(exist_ok=True)
+            for event, pairs in sorted(self.examples.items()):
+                for i, (_, clip) in enumerate(pairs[:CLIPS_PER_EVENT]):
+                    pcm = np.round(np.clip(clip, -1.0, 1.0) * 32767).astype(np.int16)
+                    wavfile.write(
+                        clip_dir / f"event_{event:02d}_{i}.wav", self.spec.sample_rate, pcm
+                    )
             np.savez_compressed(
                 directory / "examples.npz",
                 frames=np.stack(frames),
