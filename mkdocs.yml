@@ -18,6 +18,7 @@ nav:
       - What a game's sounds mean: sounds.md
       - AEP: aep.md
       - Baselines: baselines.md
+      - "See, Hear, Explore": audio-visual.md
       - Fair comparisons: fair-comparisons.md
       - Write your own intrinsic reward: own-reward.md
       - Integrations (SB3, step loops): integrations.md

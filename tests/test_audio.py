@@ -192,7 +192,7 @@ def test_options_choose_statistics_and_filters() -> None:
 
 
 def test_make_sound_features_errors() -> None:
-    with pytest.raises(UserError, match="valid kinds: spectrum, textures"):
+    with pytest.raises(UserError, match="valid kinds: fft, spectrum, textures"):
         make_sound_features("mfcc", ATARI_RATE)
     with pytest.raises(UserError, match="bad option"):
         make_sound_features("textures", ATARI_RATE, n_filter=30)

@@ -125,14 +125,14 @@ def test_missing_openal_is_one_error_line_naming_the_package(monkeypatch, tmp_pa
     assert len(err) == 1 and "apt-get install libopenal1" in err[0]
 
 
-@pytest.mark.parametrize("method", ["aep", "rnd", "icm-sound"])
+@pytest.mark.parametrize("method", ["aep", "rnd", "icm-sound", "audio-visual"])
 def test_methods_train_on_doom(method, tmp_path):
     reward_options = {"collect_steps": 64, "encoder_dim": 32, "hidden_dim": 32}
     config = TrainConfig(
         env="Doom/DefendTheCenter",
         method=method,
         steps=128,
-        reward_options=reward_options if method == "aep" else {},
+        reward_options=reward_options if method == "aep" else {"init_steps": 64},
         run_dir=str(tmp_path / "run"),
         **{**TINY, "vectorization": "sync"},
     )

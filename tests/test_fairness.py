@@ -168,6 +168,7 @@ FAMILIES = {
             "rnd-sound",
             "rf-sound",
             "disagreement-sound",
+            "audio-visual",
         )
     },
     "aep": {
@@ -233,10 +234,11 @@ def test_billiard_arms_make_equal_updates_and_the_random_reference_none(tmp_path
         for method, options in {
             "aep": {**TINY_AEP, "collect_steps": 1_000},
             "rnd": SMALL_BASELINE,
+            "audio-visual": SMALL_BASELINE,
             "ppo": {},
         }.items()
     }
-    assert counts == {"aep": 4, "rnd": 4, "ppo": 4}
+    assert counts == {"aep": 4, "rnd": 4, "audio-visual": 4, "ppo": 4}
     random = train_arm(tmp_path, "Billiard", "random", {})
     assert policy_steps(random) == 0 and random.global_step == 128
     assert all(p.grad is None for p in random.policy.parameters())

@@ -11,7 +11,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from noisy_agents.agent.trainer import Trainer
 from noisy_agents.cli import main
+from noisy_agents.config import TrainConfig
 from noisy_agents.envs import make, make_single_env
 from noisy_agents.envs.hearing import HearingObservation, audio_to_float, hearing
 from noisy_agents.errors import UserError
@@ -153,3 +155,28 @@ def test_guide_example_trains_aep_and_hears_the_walls(wall_beep, tmp_path, capsy
     episodes = RunDirectory.open(tmp_path / "run").episodes_log().rows()
     assert len(episodes) == 8  # 256 steps per env: one 200-step episode each
     assert sum(int(row["walls_touched"]) for row in episodes) > 0
+
+
+def test_audio_visual_trains_on_a_gymnasium_env_that_hears(wall_beep, tmp_path):
+    """See, Hear, Explore's reward on any hearing env: the wall beeps at 22.05 kHz stereo."""
+    config = TrainConfig(
+        env="WallBeep-v0",
+        env_options={"image_key": "pixels", "sound_key": "audio"},
+        method="audio-visual",
+        steps=128,
+        num_envs=2,
+        rollout_steps=32,
+        update_epochs=1,
+        num_minibatches=2,
+        reward_options={"init_steps": 64, "feature_dim": 32, "hidden_dim": 32},
+        vectorization="sync",
+        progress=False,
+        torch_threads=1,
+        run_dir=str(tmp_path / "run"),
+    )
+    run = RunDirectory.create(config.run_dir, config)
+    Trainer(config, run).train()
+    rows = run.metrics_log().rows()
+    assert [int(r["warmup_steps"]) for r in rows] == [64, 64]
+    assert all(0 < float(r["intrinsic_reward_mean"]) < 9.3 for r in rows)
+    assert all(np.isfinite(float(r["reward/discriminator_loss"])) for r in rows)

@@ -126,6 +126,23 @@ def test_vector_wrapper_gives_a_reward_every_step_and_learns_every_n():
     envs.close()
 
 
+def test_vector_wrapper_gives_billiards_audio_visual_reward_every_step():
+    envs = IntrinsicRewardVectorWrapper(
+        make("Billiard", num_envs=2, seed=0),
+        method="audio-visual",
+        learn_every=16,
+        reward_options={"init_steps": 32, "feature_dim": 32, "hidden_dim": 32},
+    )
+    envs.reset(seed=0)
+    learned = 0
+    for _ in range(32):
+        _, reward, _, _, info = envs.step(envs.action_space.sample())
+        assert np.isfinite(reward).all() and (info["intrinsic_reward"] != 0).all()
+        learned += "intrinsic_metrics" in info
+    assert learned == 2 and "discriminator_loss" in info["intrinsic_metrics"]
+    envs.close()
+
+
 def test_vector_wrapper_runs_aep_through_its_phase_switch():
     envs = IntrinsicRewardVectorWrapper(
         make("Frostbite", num_envs=2, seed=0), method="aep", learn_every=32, reward_options=TINY_AEP

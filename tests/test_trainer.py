@@ -600,6 +600,7 @@ SMALL_OPTIONS = {
         for name in ("icm", "rf", "rnd", "disagreement")
         for name in (name, f"{name}-sound")
     },
+    "audio-visual": {"init_steps": 64},
 }
 
 

@@ -4,15 +4,18 @@ from __future__ import annotations
 
 from typing import Any
 
-from noisy_agents.audio.spectrum import LogSpectrum
+from noisy_agents.audio.spectrum import LogSpectrum, PeakSpectrum
 from noisy_agents.audio.textures import SoundTextures
 from noisy_agents.errors import UserError
 
-SOUND_FEATURES = {"spectrum": LogSpectrum, "textures": SoundTextures}
+SOUND_FEATURES = {"spectrum": LogSpectrum, "textures": SoundTextures, "fft": PeakSpectrum}
 
 
-def make_sound_features(kind: str, sample_rate: int, **options: Any) -> SoundTextures | LogSpectrum:
-    """``SoundTextures`` (``kind="textures"``) or ``LogSpectrum`` (``"spectrum"``) with options."""
+def make_sound_features(
+    kind: str, sample_rate: int, **options: Any
+) -> SoundTextures | LogSpectrum | PeakSpectrum:
+    """``SoundTextures`` (``kind="textures"``), ``LogSpectrum`` (``"spectrum"``) or
+    ``PeakSpectrum`` (``"fft"``: See, Hear, Explore's) with options."""
     if kind not in SOUND_FEATURES:
         raise UserError(
             f"unknown sound feature kind {kind!r}; valid kinds: {', '.join(sorted(SOUND_FEATURES))}"

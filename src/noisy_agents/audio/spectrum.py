@@ -1,9 +1,10 @@
-"""Log power spectrum pooled into a fixed number of bands: the cheap feature of Dean et al. (2020).
+"""Spectral sound features: log band powers, and the max-pooled FFT magnitudes of Dean et al.
 
-"See, Hear, Explore" used log-magnitude FFT bins of the clip. Raw bins depend on the clip length, so
-here they are pooled into ``n_bands`` mel-spaced bands whose edges are in Hz: ``dim`` then depends
-only on the options, and every band receives the fraction of each bin that overlaps it, so bands
-narrower than a bin still get a value.
+:class:`LogSpectrum` pools the power spectrum into ``n_bands`` mel-spaced bands whose edges are
+in Hz: ``dim`` then depends only on the options, and every band receives the fraction of each
+bin that overlaps it, so bands narrower than a bin still get a value. :class:`PeakSpectrum` is
+the feature "See, Hear, Explore" (Dean et al. 2020) computed: the largest FFT magnitude in each
+of ``n_bins`` runs of neighbouring bins, unwindowed and linear, as its reference code does.
 """
 
 from __future__ import annotations
@@ -99,3 +100,43 @@ class LogSpectrum:
             spectrum = torch.fft.rfft(centred * window, dim=1)
             band_power = (spectrum.real**2 + spectrum.imag**2) @ pooling
             return torch.log10(band_power + 10.0 ** (self.floor_db / 10.0))
+
+
+class PeakSpectrum:
+    """Max-pooled FFT magnitudes: the audio features of See, Hear, Explore (Dean et al. 2020).
+
+    As the reference's ``get_audio_features``: the orthonormal real FFT of the clip (in 16-bit
+    units, as Gym Retro's audio is), its DC bin dropped, the next ``n_bins * k`` bins
+    (``k = (n_samples // 2) // n_bins``) grouped into ``n_bins`` runs of ``k`` neighbours, the
+    largest magnitude of each run, divided by ``scale`` (the reference's 50,000). No window and
+    no log: the reference's. A 2,048-sample Atari clip has 1,024 bins past DC: ``k = 2``; a
+    clip shorter than ``2 * n_bins`` samples is zero-padded to that length (``k = 1``).
+    """
+
+    #: Clip samples per unit: the reference's clips were int16.
+    FULL_SCALE = 32_768.0
+
+    def __init__(self, sample_rate: int, *, n_bins: int = 512, scale: float = 50_000.0) -> None:
+        if n_bins < 1 or not scale > 0:
+            raise UserError(f"PeakSpectrum needs n_bins >= 1 and scale > 0, got {n_bins}, {scale}")
+        self.sample_rate = int(sample_rate)
+        self.dim = int(n_bins)
+        self.scale = float(scale)
+        self.feature_names = [f"peak_magnitude[{i}]" for i in range(self.dim)]
+
+    def __call__(self, clips: ArrayLike) -> np.ndarray:
+        """Peak-magnitude features ``(batch, dim)`` of float clips ``(batch, n_samples)``."""
+        return self.features(as_clip_batch(clips)).numpy()
+
+    def features(self, clips: torch.Tensor) -> torch.Tensor:
+        """Peak-magnitude features ``(batch, dim)``, float32, computed on the clips' device."""
+        batch = as_clip_batch(clips, clips.device)
+        # A clip of fewer than 2 x n_bins samples is zero-padded to that length (its spectrum
+        # interpolated), so that any env's clips give n_bins features.
+        length = max(batch.shape[1], 2 * self.dim)
+        group = (length // 2) // self.dim
+        with torch.no_grad():
+            spectrum = torch.fft.rfft(batch * self.FULL_SCALE, n=length, dim=1, norm="ortho")
+            magnitudes = spectrum.abs()
+            runs = magnitudes[:, 1 : 1 + self.dim * group].reshape(len(batch), self.dim, group)
+            return runs.amax(dim=2) / self.scale

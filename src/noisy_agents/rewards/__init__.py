@@ -3,6 +3,7 @@
 # Imported for their @register side effect: each adds its methods to REWARDS.
 from noisy_agents.rewards import (  # noqa: F401
     aep,
+    audio_visual,
     disagreement,
     icm,
     random_features,

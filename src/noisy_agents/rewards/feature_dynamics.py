@@ -137,14 +137,9 @@ class FeatureDynamicsReward(PredictionReward):
         self.statistics["observations"] = RunningMeanStd(spec.observation_shape, device)
         with self.seeded():
             encoder = ConvEncoder(spec.observation_shape[0], feature_dim, activation=TFLeakyReLU)
-            dynamics = ResidualForwardModel(
-                feature_dim + self.sound_dim,
-                spec.num_actions,
-                feature_dim,
-                hidden_dim,
-                ensemble_size=self.ensemble_size,
-            )
-            networks = {"encoder": glorot_init_(encoder), "dynamics": glorot_init_(dynamics)}
+            networks = {"encoder": encoder, **self._models(feature_dim, hidden_dim)}
+            for network in networks.values():  # after building all: the reference's draws
+                glorot_init_(network)
             networks.update(self._feature_learners(feature_dim, hidden_dim))
         self._setup(networks, fixed=() if self.learns_features else ("encoder",))
         # Unique per module: two modules (say, two seeds) may score the same batch.
@@ -204,6 +199,18 @@ class FeatureDynamicsReward(PredictionReward):
             "networks": networks,
             "optimizer": {"state": moments, "param_groups": groups},
         }
+
+    def _models(self, feature_dim: int, hidden_dim: int) -> dict[str, nn.Module]:
+        """The networks that read the features (Glorot-initialised by the caller): the
+        forward models, ``dynamics``."""
+        dynamics = ResidualForwardModel(
+            feature_dim + self.sound_dim,
+            self.spec.num_actions,
+            feature_dim,
+            hidden_dim,
+            ensemble_size=self.ensemble_size,
+        )
+        return {"dynamics": dynamics}
 
     def _feature_learners(self, feature_dim: int, hidden_dim: int) -> dict[str, nn.Module]:
         """Networks whose losses train the encoder; none, so the features stay random."""

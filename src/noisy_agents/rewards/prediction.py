@@ -97,6 +97,12 @@ class PredictionReward(IntrinsicReward):
 
     Options: ClassVar[type[PredictionOptions]] = PredictionOptions
 
+    @property
+    def sound_feature_kind(self) -> str:
+        """Which sound features (``noisy_agents.audio.SOUND_FEATURES``) a listening module
+        hears: the sound textures, unless a subclass's options say otherwise."""
+        return "textures"
+
     def __init__(self, spec: EnvSpec, device: torch.device, seed: int = 0, **options: Any) -> None:
         super().__init__(spec, device, seed, **options)
         self.warmup_steps = 0
@@ -106,7 +112,9 @@ class PredictionReward(IntrinsicReward):
         self.sound_statistics: RunningStandardizer | None = None
         self.sound_dim = 0
         if self.uses_sound:
-            self.sound_features = BatchSoundFeatures(spec, clips=self.sound_clips, device=device)
+            self.sound_features = BatchSoundFeatures(
+                spec, self.sound_feature_kind, clips=self.sound_clips, device=device
+            )
             self.sound_dim = self.sound_features.dim
             self.sound_statistics = RunningStandardizer(self.sound_dim)
 

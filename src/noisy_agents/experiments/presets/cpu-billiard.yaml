@@ -4,9 +4,9 @@
 # makes the agent interact with objects), the other kinds of contact beside it.
 version: 1
 name: cpu-billiard
-description: "Record: Billiard x AEP, RND, ICM, random x 5 seeds, 51K steps, 8 envs, agent-object contacts per episode"
+description: "Record: Billiard x AEP, audio-visual, RND, ICM, random x 5 seeds, 51K steps, 8 envs, agent-object contacts per episode"
 envs: [Billiard]
-methods: [aep, rnd, icm, random]
+methods: [aep, audio-visual, rnd, icm, random]
 num_seeds: 5
 metric: mean
 train:
