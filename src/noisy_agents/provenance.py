@@ -82,6 +82,14 @@ def package_versions() -> dict[str, str]:
     return versions
 
 
+def ray_node_id() -> str | None:
+    """The Ray node this process runs on, inside a Ray task (a sweep's run); else ``None``."""
+    ray = sys.modules.get("ray")
+    if ray is None or not ray.is_initialized():
+        return None
+    return ray.get_runtime_context().get_node_id()
+
+
 def run_provenance(config: TrainConfig, device: torch.device, warmup_steps: int) -> dict[str, Any]:
     """The ``provenance.json`` of a run starting now with ``config`` on ``device``."""
     commit, dirty = git_version()
@@ -93,6 +101,7 @@ def run_provenance(config: TrainConfig, device: torch.device, warmup_steps: int)
         "packages": package_versions(),
         "cpu": cpu_model(),
         "hostname": platform.node(),
+        "ray_node_id": ray_node_id(),
         "device": str(device),
         "precision": config.precision,
         "torch_threads": config.torch_threads,
@@ -113,5 +122,7 @@ def resume_record(update: int, global_step: int, inexact_reason: str | None) -> 
         "reason": inexact_reason,
         "git_commit": commit,
         "git_dirty": dirty,
+        "hostname": platform.node(),
+        "ray_node_id": ray_node_id(),
         "time": now(),
     }

@@ -3,6 +3,11 @@
 Each run lives in ``<out_dir>/<env>/<method>/seed<k>``. A run that finished holds a ``done`` marker
 and is skipped; one that stopped part-way resumes from its ``checkpoints/latest.pt``; one that
 fails writes its traceback to ``error.txt`` and the others go on.
+
+On a cluster, a run whose worker or node dies is started again by Ray on a node that is left (at
+most :data:`MAX_ATTEMPTS` times) and resumes from its checkpoint; ``attempts.jsonl`` in the run
+directory says where each attempt ran and which ended without finishing. A run that fails for
+its own reasons (a NaN, a bad option) is reported and never retried.
 """
 
 from __future__ import annotations
@@ -27,6 +32,10 @@ from noisy_agents.experiments.spec import RunSpec, Sweep
 from noisy_agents.runs import DONE_MARKER, RunDirectory
 
 ERROR_FILE = "error.txt"
+#: One JSON line per attempt of a run: where and when it started, how it ended.
+ATTEMPTS_FILE = "attempts.jsonl"
+#: Attempts of a run's task when its worker or node dies (Ray's ``max_retries`` is one fewer).
+MAX_ATTEMPTS = 3
 
 
 @dataclass(frozen=True)
@@ -87,6 +96,7 @@ def train_run(name: str, config: TrainConfig, run_dir: Path) -> RunResult:
     start = time.perf_counter()
     config = dataclasses.replace(config, run_dir=str(run_dir), progress=False)
     trainer: Trainer | None = None
+    attempt = 0
     try:
         if (run_dir / "config.json").exists():
             run = RunDirectory.open(run_dir)
@@ -107,11 +117,15 @@ def train_run(name: str, config: TrainConfig, run_dir: Path) -> RunResult:
                 return RunResult(name, "skipped", trainer.global_step, time.perf_counter() - start)
         else:
             trainer = Trainer(config, RunDirectory.create(run_dir, config))
+        attempt = _begin_attempt(run_dir, trainer.update)
         trainer.train()
         _mark_done(run_dir, trainer.global_step)
+        _end_attempt(run_dir, attempt, "done")
         (run_dir / ERROR_FILE).unlink(missing_ok=True)
         return RunResult(name, "done", trainer.global_step, time.perf_counter() - start)
     except Exception as exc:  # noqa: BLE001 - a failed run is reported, the sweep goes on
+        if attempt:
+            _end_attempt(run_dir, attempt, "failed")
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / ERROR_FILE).write_text(traceback.format_exc())
         if isinstance(exc, UserError):
@@ -120,6 +134,54 @@ def train_run(name: str, config: TrainConfig, run_dir: Path) -> RunResult:
             message = f"{type(exc).__name__}: {exc} (traceback in {run_dir / ERROR_FILE})"
         steps = trainer.global_step if trainer is not None else 0
         return RunResult(name, "failed", steps, time.perf_counter() - start, message)
+
+
+def _attempts(run_dir: Path) -> list[dict]:
+    path = run_dir / ATTEMPTS_FILE
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def _begin_attempt(run_dir: Path, update: int) -> int:
+    """Log an attempt's start (its node, process and update); if the last attempt never ended,
+    say so: its process, its node or the sweep's driver died, and this one takes over."""
+    from noisy_agents.provenance import now, ray_node_id
+
+    attempts = _attempts(run_dir)
+    started = [a for a in attempts if "ended" not in a]
+    ended = {a["attempt"] for a in attempts if "ended" in a}
+    unfinished = [a for a in started if a["attempt"] not in ended]
+    number = len(started) + 1
+    entry = {
+        "attempt": number,
+        "started": now(),
+        "from_update": update,
+        "hostname": socket.gethostname(),
+        "ray_node_id": ray_node_id(),
+        "pid": os.getpid(),
+    }
+    if unfinished:
+        last = unfinished[-1]
+        entry["retry_of"] = last["attempt"]
+        entry["cause"] = (
+            f"attempt {last['attempt']} (node {last['ray_node_id'] or last['hostname']}, process "
+            f"{last['pid']}) ended without finishing: its worker, its node or the sweep's "
+            "driver died"
+        )
+    _append_attempt(run_dir, entry)
+    return number
+
+
+def _end_attempt(run_dir: Path, attempt: int, status: str) -> None:
+    from noisy_agents.provenance import now
+
+    _append_attempt(run_dir, {"attempt": attempt, "ended": now(), "status": status})
+
+
+def _append_attempt(run_dir: Path, entry: dict) -> None:
+    with open(run_dir / ATTEMPTS_FILE, "a") as log:
+        log.write(json.dumps(entry) + "\n")
 
 
 def _saved_config(run: RunDirectory, config: TrainConfig) -> TrainConfig:
@@ -200,8 +262,14 @@ def run_sweep(
     try:
         if todo:
             limit = _parallel_limit(max_parallel, cpus_per_run, gpus_per_run)
-            # No retries: a run that crashed its worker is reported; a rerun resumes it.
-            remote = ray.remote(num_cpus=cpus_per_run, num_gpus=gpus_per_run, max_retries=0)
+            # A task whose worker or node died runs again elsewhere and resumes its run;
+            # train_run returns the run's own failures, which Ray never retries.
+            remote = ray.remote(
+                num_cpus=cpus_per_run,
+                num_gpus=gpus_per_run,
+                max_retries=MAX_ATTEMPTS - 1,
+                retry_exceptions=False,
+            )
             task = remote(train_run)
             _drive(task, todo, out_dir, limit, cpus_per_run, results, start, progress_every)
     finally:
@@ -220,7 +288,10 @@ def _connect(address: str | None, max_parallel: int | None, cpus_per_run: int) -
         if cpus_per_run > available:
             raise UserError(f"--cpus-per-run {cpus_per_run} is more than the {available} CPUs here")
         num_cpus = min(available, max_parallel * cpus_per_run) if max_parallel else available
+        # "local": a Ray of its own, even where another Ray runs on this machine (without it,
+        # ray.init joins the newest one it finds, and refuses num_cpus there).
         ray.init(
+            address="local",
             num_cpus=num_cpus,
             include_dashboard=False,
             log_to_driver=False,
