@@ -290,10 +290,23 @@ def run_plot(args: argparse.Namespace) -> int:
 
 
 def run_report(args: argparse.Namespace) -> int:
-    from noisy_agents.experiments.report import write_report
+    if not (args.out or args.html):
+        raise UserError("report writes --out F.md, --html DIR or both: name at least one")
+    if args.sounds and not args.html:
+        raise UserError("--sounds adds pages to the web report: give --html DIR too")
+    if args.out:
+        from noisy_agents.experiments.report import write_report
 
-    path = write_report(Path(args.sweep_dir), Path(args.out), args.metric, args.finished)
-    print(f"report: {path}")
+        path = write_report(Path(args.sweep_dir), Path(args.out), args.metric, args.finished)
+        print(f"report: {path}")
+    if args.html:
+        from noisy_agents.experiments.site import write_site
+
+        sounds = [Path(d) for d in args.sounds]
+        index = write_site(
+            Path(args.sweep_dir), Path(args.html), args.metric, args.finished, sounds
+        )
+        print(f"web report: {index} (open it in a browser: no server needed)")
     return 0
 
 
@@ -398,9 +411,21 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("--kind", choices=("auto", *CURVE_KINDS), default="auto")
     plot.set_defaults(run=run_plot)
 
-    report = commands.add_parser("report", help="markdown tables and plots of a sweep")
+    report = commands.add_parser(
+        "report", help="markdown tables and plots of a sweep, or a web report with its sounds"
+    )
     report.add_argument("sweep_dir")
-    report.add_argument("--out", required=True, type=file_path, help="markdown file")
+    report.add_argument("--out", type=file_path, help="markdown file")
+    report.add_argument(
+        "--html", type=directory_path, help="web report directory (open its index.html)"
+    )
+    report.add_argument(
+        "--sounds",
+        nargs="+",
+        default=[],
+        metavar="DIR",
+        help="with --html: a page for each 'noisy-agents sounds' output directory",
+    )
     report.add_argument("--metric", choices=("mean", "max"), help="default: the sweep's own")
     report.add_argument(
         "--finished", action="store_true", help="only runs a sweep marked finished (a record)"

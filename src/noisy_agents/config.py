@@ -27,6 +27,7 @@ RUNTIME_KEYS = (
     "device",
     "vectorization",
     "keep_checkpoints",
+    "tb_audio",
 )
 #: What a run's networks compute in: float32, or bfloat16 (mixed precision: see ActorCritic and
 #: the reward modules' ``precision`` option).
@@ -104,6 +105,9 @@ class TrainConfig:
     )
     torch_threads: int = knob(0, "torch threads, and env shards (0: one per core)")
     progress: bool = knob(True, "draw a progress bar")
+    tb_audio: bool = knob(
+        True, "at each periodic checkpoint, clips heard (and AEP's event clips) to TensorBoard"
+    )
 
     @property
     def batch_size(self) -> int:

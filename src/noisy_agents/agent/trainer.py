@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 from gymnasium.vector import VectorEnv
+from scipy.io import wavfile
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
@@ -52,6 +53,8 @@ RESUMED_EPISODES = (
 )
 #: Episodes averaged into ``extrinsic_return_mean``.
 RETURN_WINDOW = 20
+#: Clips of a rollout that go to TensorBoard's audio tab at each periodic checkpoint.
+TB_CLIPS = 3
 
 
 class NonFiniteError(UserError):
@@ -311,6 +314,8 @@ class Trainer:
                 )
                 if periodic:
                     self.reward.save_artifacts(self.run.events)
+                    if config.tb_audio:
+                        self._log_audio(rollout.sounds, intrinsic_raw)
                 progress.update(T * E)
                 progress.set_postfix(
                     self._progress_fields(steps_per_second, module_metrics), refresh=False
@@ -467,6 +472,24 @@ class Trainer:
         for key, value in row.items():
             if key != "update" and isinstance(value, int | float) and math.isfinite(value):
                 self.writer.add_scalar(key, value, self.global_step)
+
+    def _log_audio(self, sounds: torch.Tensor, intrinsic_raw: torch.Tensor) -> None:
+        """TensorBoard's audio tab: the rollout's :data:`TB_CLIPS` clips of the highest
+        intrinsic reward (``heard/``), and the event classes' example clips that the reward
+        module has just saved in ``events/clips/`` (``events/``, AEP's family)."""
+        clips = sounds.reshape(-1, sounds.shape[-1]).cpu()
+        top = intrinsic_raw.reshape(-1).cpu().topk(min(TB_CLIPS, len(clips))).indices
+        for rank, index in enumerate(top.tolist()):
+            self.writer.add_audio(
+                f"heard/top_intrinsic_{rank}",
+                clips[index].clamp(-1.0, 1.0)[None],
+                self.global_step,
+                self.spec.sample_rate,
+            )
+        for path in sorted((self.run.events / "clips").glob("event_*.wav")):
+            sample_rate, pcm = wavfile.read(path)
+            clip = torch.from_numpy(pcm.astype(np.float32) / 32767.0)[None]
+            self.writer.add_audio(f"events/{path.stem}", clip, self.global_step, sample_rate)
 
     def _progress_fields(self, sps: float, module_metrics: dict[str, float]) -> dict[str, Any]:
         returns = list(self.recent_returns)

@@ -1,0 +1,537 @@
+"""A static web report of runs, sweeps and sound analyses: ``noisy-agents report DIR --html OUT``.
+
+The pages open from ``file://`` with no network and no server: HTML with an inline style sheet,
+no script, PNG figures drawn with matplotlib (as the markdown report's plots are), and each
+event class's example clips as 16-bit WAV files in ``<audio>`` players, at the env's own sample
+rate (31,400 Hz Atari, 44,100 Hz Billiard, 22,050 Hz Doom). Everything a page shows is copied
+into ``OUT``, so the site can be moved or zipped whole.
+
+- ``index.html``: what ``noisy-agents report DIR --out OUT/report.md`` writes (that markdown,
+  rendered: the same tables, numbers and plots), then a link to every run and sound analysis;
+- ``runs/<run>/index.html``: one run: its scores, curves (score, intrinsic reward, and for
+  AEP's family the phase, the number of event classes and each class's frequency over time),
+  its event classes (frames, spectrogram, frequency, players for its example clips), its
+  config and provenance;
+- ``sounds/<analysis>/index.html``: a ``noisy-agents sounds`` output directory: its table and
+  figures, and per env each class's numbers (frequency, level, reward and life-loss lifts)
+  and clips.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import shutil
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from html import escape
+from pathlib import Path
+from typing import Any
+
+import markdown
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.image import imsave
+from matplotlib.ticker import EngFormatter
+from scipy.io import wavfile
+from scipy.signal import spectrogram
+
+from noisy_agents.errors import UserError
+from noisy_agents.experiments.aggregate import (
+    FINAL_FRACTION,
+    RunData,
+    final_score,
+    load_runs,
+    run_series,
+    score_columns,
+    wall_seconds,
+    whole_run_score,
+)
+from noisy_agents.experiments.plots import SCORE_CURVES, Y_LABELS
+from noisy_agents.experiments.report import write_report
+from noisy_agents.experiments.spec import SWEEP_FILE
+from noisy_agents.runs import is_finished
+
+#: The markdown report inside the site, which ``index.html`` renders.
+REPORT = "report.md"
+#: An event class's example clip, as AEP saves them (``events/clips/``).
+CLIP_FILE = re.compile(r"event_(\d+)_(\d+)\.wav")
+#: A metrics column of an event class's frequency in a rollout (AEP logs ``reward/...``).
+FREQUENCY_COLUMN = re.compile(r"(?:.*/)?event_freq_(\d+)")
+#: Where a ``noisy-agents sounds`` output keeps an env's class clips: ``<env>-clips/``.
+SOUNDS_CLIPS = "{name}-clips"
+#: Frames of a class drawn beside its spectrogram.
+FRAMES_PER_CLASS = 4
+STYLE = """
+body { font: 15px/1.45 system-ui, sans-serif; margin: 1.5em auto; max-width: 72em;
+       padding: 0 1em; color: #222; }
+table { border-collapse: collapse; margin: 0.8em 0; }
+th, td { border: 1px solid #ccc; padding: 0.25em 0.6em; vertical-align: middle; }
+th { background: #f3f3f3; }
+img { max-width: 100%; }
+pre { background: #f6f6f6; padding: 0.8em; overflow-x: auto; font-size: 13px; }
+code { background: #f3f3f3; padding: 0 0.2em; }
+nav { margin-bottom: 1em; }
+audio { height: 2.2em; width: 15em; display: block; margin: 0.2em 0; }
+.clip { font-size: 12px; color: #555; }
+img.frames { height: 100px; image-rendering: pixelated; margin-right: 0.5em; }
+td img { vertical-align: middle; max-width: none; }
+.figures { white-space: nowrap; }
+"""
+
+
+@dataclass(frozen=True)
+class Clip:
+    """An event class's example clip as saved: a 16-bit PCM WAV file."""
+
+    event: int
+    path: Path
+    sample_rate: int
+    samples: np.ndarray  #: float in [-1, 1]
+
+    @property
+    def seconds(self) -> float:
+        """The clip's length in seconds."""
+        return len(self.samples) / self.sample_rate
+
+
+def read_clips(directory: Path) -> dict[int, list[Clip]]:
+    """The ``event_<class>_<i>.wav`` clips in ``directory``, by class, in their order; ``{}``
+    where there is none."""
+    found = sorted(
+        (tuple(map(int, match.groups())), path)
+        for path in directory.glob("event_*.wav")
+        if (match := CLIP_FILE.fullmatch(path.name))
+    )
+    clips: dict[int, list[Clip]] = {}
+    for (event, _), path in found:
+        sample_rate, pcm = wavfile.read(path)
+        samples = pcm.astype(np.float32) / 32767.0  # as AEP writes them
+        clips.setdefault(event, []).append(Clip(event, path, int(sample_rate), samples))
+    return clips
+
+
+def write_site(
+    root: Path,
+    out: Path,
+    metric: str | None = None,
+    finished_only: bool = False,
+    sounds: Sequence[Path] = (),
+) -> Path:
+    """Write the site of the runs under ``root`` (a run, a sweep or a directory of sweeps, as
+    :func:`~noisy_agents.experiments.report.write_report` takes) and of the ``noisy-agents
+    sounds`` output directories ``sounds`` into ``out``; returns ``out/index.html``.
+
+    ``metric`` and ``finished_only`` are the report's: the index shows its tables as it
+    writes them (``out/report.md``), and only the runs it counts get a page.
+    """
+    for directory in sounds:
+        if not (directory / "sounds.md").is_file():
+            raise UserError(f"{directory} is not a 'noisy-agents sounds' output: no sounds.md")
+    runs = load_runs([root], finished_only)
+    out.mkdir(parents=True, exist_ok=True)
+    report = write_report(root, out / REPORT, metric, finished_only)
+    pages = {run.path: _write_run_page(run, _run_slug(run, root), out) for run in runs}
+    analyses = {
+        slug: _write_sounds_page(directory, out, slug)
+        for slug, directory in _unique_slugs(sounds).items()
+    }
+    nav = [_link("#runs", "every run's page"), _link(REPORT, "this page as markdown")]
+    nav += [_link(href, f"sounds: {slug}") for slug, href in analyses.items()]
+    body = [
+        f"<nav>{' · '.join(nav)}</nav>",
+        _render_markdown(report.read_text()),
+        _runs_section(runs, pages, root),
+    ]
+    index = out / "index.html"
+    index.write_text(_page(f"Results: {root.resolve().name}", "".join(body)))
+    return index
+
+
+# ------------------------------------------------------------------------------- pages
+def _page(title: str, body: str, home: str | None = None) -> str:
+    """A whole HTML page; ``home``: the relative link to the index, for a back link."""
+    nav = f'<nav><a href="{escape(home)}">&larr; all results</a></nav>' if home else ""
+    return (
+        '<!doctype html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
+        # No favicon request: a file:// page has no server to answer one.
+        '<link rel="icon" href="data:,">\n'
+        f"<title>{escape(title)}</title>\n<style>{STYLE}</style>\n</head>\n<body>\n"
+        f"{nav}\n{body}\n</body>\n</html>\n"
+    )
+
+
+def _render_markdown(text: str) -> str:
+    return markdown.markdown(text, extensions=["tables"])
+
+
+def _link(href: str, text: str) -> str:
+    return f'<a href="{escape(href)}">{escape(text)}</a>'
+
+
+def _relative(target: Path, page_dir: Path) -> str:
+    return Path(os.path.relpath(target, page_dir)).as_posix()
+
+
+def _table(header: Sequence[str], rows: Iterable[Sequence[str]]) -> str:
+    """An HTML table; the cells are HTML already."""
+    head = "".join(f"<th>{cell}</th>" for cell in header)
+    body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in row) + "</tr>\n" for row in rows)
+    return f"<table>\n<thead><tr>{head}</tr></thead>\n<tbody>\n{body}</tbody>\n</table>\n"
+
+
+def _number(value: float, form: str) -> str:
+    return format(value, form) if math.isfinite(value) else "–"
+
+
+def _audio(clip: Clip, src: str) -> str:
+    """A player for ``clip``, copied to ``src``; its data attributes say what it should hold."""
+    return (
+        f'<audio controls preload="metadata" src="{escape(src)}" data-event="{clip.event}" '
+        f'data-samples="{len(clip.samples)}" data-rate="{clip.sample_rate}"></audio>'
+    )
+
+
+def _players(clips: Sequence[Clip], page_dir: Path, folder: str) -> str:
+    """Players for ``clips``, copied into ``page_dir/folder``, with their rate and length."""
+    if not clips:
+        return "no example clip"
+    (page_dir / folder).mkdir(parents=True, exist_ok=True)
+    players = []
+    for clip in clips:
+        shutil.copyfile(clip.path, page_dir / folder / clip.path.name)
+        players.append(_audio(clip, f"{folder}/{clip.path.name}"))
+    first = clips[0]
+    caption = f"{first.sample_rate:,} Hz, {first.seconds * 1000:.1f} ms each"
+    return "".join(players) + f'<span class="clip">{caption}</span>'
+
+
+def _copy_image(source: Path, page_dir: Path, alt: str) -> str:
+    """``source`` copied beside the page, as an ``<img>``; empty where it does not exist."""
+    if not source.is_file():
+        return ""
+    shutil.copyfile(source, page_dir / source.name)
+    return f'<p><img src="{escape(source.name)}" alt="{escape(alt)}"></p>'
+
+
+# ----------------------------------------------------------------------------- the index
+def _run_slug(run: RunData, root: Path) -> str:
+    """Where the run's page goes under ``runs/``: its path below ``root`` (its name if it is
+    ``root``)."""
+    relative = run.path.resolve().relative_to(root.resolve()).as_posix()
+    return run.name if relative == "." else relative
+
+
+def _sweep_name(run: RunData, root: Path) -> str:
+    """The name of the sweep directory the run belongs to (the nearest with a sweep file), or
+    ``root``'s."""
+    root = root.resolve()
+    for parent in run.path.resolve().parents:
+        if (parent / SWEEP_FILE).is_file():
+            return parent.name
+        if parent == root:
+            break
+    return root.name
+
+
+def _runs_section(runs: Sequence[RunData], pages: Mapping[Path, str], root: Path) -> str:
+    """Per sweep, game and method, a link to each seed's page (♪: it has event clips)."""
+    cells: dict[tuple[str, str, str], list[str]] = {}
+    for run in sorted(runs, key=lambda r: (_sweep_name(r, root), *r.key, r.config.seed)):
+        heard = " ♪" if any((run.path / "events" / "clips").glob("event_*.wav")) else ""
+        key = (_sweep_name(run, root), *run.key)
+        finished = "" if is_finished(run.path) else " (unfinished)"
+        label = f"seed{run.config.seed}{heard}{finished}"
+        cells.setdefault(key, []).append(_link(pages[run.path], label))
+    rows = [
+        (escape(s), escape(e), escape(m), " ".join(links)) for (s, e, m), links in cells.items()
+    ]
+    return (
+        '<h2 id="runs">Runs</h2>\n<p>Every run the tables count; ♪: its event classes can be '
+        "heard.</p>\n" + _table(("sweep", "env", "method", "runs"), rows)
+    )
+
+
+def _unique_slugs(directories: Sequence[Path]) -> dict[str, Path]:
+    """A page name per directory: its name, numbered where two share one."""
+    slugs: dict[str, Path] = {}
+    for directory in directories:
+        name = directory.resolve().name or "sounds"
+        slug, count = name, 1
+        while slug in slugs:
+            count += 1
+            slug = f"{name}-{count}"
+        slugs[slug] = directory
+    return slugs
+
+
+# ------------------------------------------------------------------------------ run pages
+def _write_run_page(run: RunData, slug: str, out: Path) -> str:
+    """``runs/<slug>/index.html`` and what it shows; returns its path relative to ``out``."""
+    page_dir = out / "runs" / slug
+    page_dir.mkdir(parents=True, exist_ok=True)
+    _draw_run_curves(run, page_dir / "curves.png")
+    body = [
+        f"<h1>{escape(run.name)}</h1>",
+        _run_summary(run),
+        '<p><img src="curves.png" alt="learning curves of the run"></p>',
+        _events_section(run, page_dir),
+        "<h2>Config and provenance</h2>",
+        "<details><summary><code>config.json</code>: everything needed to rerun</summary>",
+        _table(("key", "value"), _config_rows(run.config.to_dict())),
+        "</details>",
+        "<details><summary><code>provenance.json</code>: the code, libraries and machine</summary>",
+        _provenance(run.provenance),
+        "</details>",
+    ]
+    (page_dir / "index.html").write_text(
+        _page(run.name, "\n".join(body), _relative(out / "index.html", page_dir))
+    )
+    return f"runs/{slug}/index.html"
+
+
+def _run_summary(run: RunData) -> str:
+    column = score_columns([run])[run.config.env]
+    episodes = len(run.episodes.get(column, ()))
+    minutes = wall_seconds(run) / 60
+    state = "finished" if is_finished(run.path) else "not marked finished"
+    scores = (
+        f"Scored on <code>{escape(column)}</code> per episode: "
+        f"end (mean of the last {FINAL_FRACTION:.0%} of episodes) "
+        f"{_number(final_score(run, 'mean'), '.2f')}, "
+        f"best episode {_number(final_score(run, 'max'), '.2f')}, "
+        f"whole run {_number(whole_run_score(run), '.2f')}."
+    )
+    return (
+        f"<p>{run.global_step:,} agent steps in {_number(minutes, '.1f')} min ({state}), "
+        f"{episodes:,} episodes. {scores}</p>"
+    )
+
+
+def _config_rows(config: Mapping[str, Any]) -> list[tuple[str, str]]:
+    """A row per key; options (dicts) as JSON."""
+    rows = []
+    for key, value in config.items():
+        text = json.dumps(value) if isinstance(value, dict) else str(value)
+        rows.append((f"<code>{escape(key)}</code>", escape(text)))
+    return rows
+
+
+def _provenance(provenance: Mapping[str, Any] | None) -> str:
+    if provenance is None:
+        return "<p>None: the run predates <code>provenance.json</code>.</p>"
+    return f"<pre>{escape(json.dumps(provenance, indent=2))}</pre>"
+
+
+def _class_frequencies(metrics: Mapping[str, np.ndarray]) -> dict[int, np.ndarray]:
+    """Each event class's frequency per rollout, from the metrics columns that log it."""
+    found = [(FREQUENCY_COLUMN.fullmatch(name), values) for name, values in metrics.items()]
+    return dict(sorted((int(match.group(1)), v) for match, v in found if match))
+
+
+def _events_section(run: RunData, page_dir: Path) -> str:
+    """A row per event class: its frames and spectrogram, its mean frequency after phase 1,
+    and players for its example clips (AEP's family; empty for other methods)."""
+    clips = read_clips(run.path / "events" / "clips")
+    if not clips:
+        return ""
+    frames = _example_frames(run.path / "events" / "examples.npz")
+    frequencies = _class_frequencies(run.metrics)
+    rows = [
+        _class_row(event, clips.get(event, []), frames.get(event), frequencies.get(event), page_dir)
+        for event in sorted(set(clips) | set(frequencies))
+    ]
+    sources = (
+        "frames of steps that made clips of the class, the spectrogram of its first clip"
+        if frames
+        else "the spectrogram of its first clip (no frames: the run directory has no "
+        "<code>events/examples.npz</code>, which the committed record leaves out)"
+    )
+    gallery = (
+        "" if frames else _copy_image(run.path / "events" / "gallery.png", page_dir, "gallery")
+    )
+    return (
+        "<h2>Event classes</h2>\n"
+        f"<p>AEP's event classes, with {sources}; frequency: the mean fraction of a rollout's "
+        "steps whose clip is of the class, over the rollouts after phase 1.</p>\n"
+        + _table(("class", "frequency", "frames and spectrogram", "example clips"), rows)
+        + (f"<p>The event gallery, with frames:</p>{gallery}" if gallery else "")
+    )
+
+
+def _class_row(
+    event: int,
+    clips: Sequence[Clip],
+    frames: np.ndarray | None,
+    frequencies: np.ndarray | None,
+    page_dir: Path,
+) -> tuple[str, str, str, str]:
+    """One event class's cells: its index, mean frequency per rollout, figures (frames and
+    the first clip's spectrogram) and players."""
+    figures = ""
+    if frames is not None:
+        name = f"classes/frames_{event:02d}.png"
+        _draw_frames(frames, page_dir / name)
+        figures += f'<img class="frames" src="{name}" alt="frames of event class {event}">'
+    if clips:
+        name = f"classes/spectrogram_{event:02d}.png"
+        _draw_spectrogram(clips[0], page_dir / name)
+        figures += f'<img src="{name}" alt="spectrogram of event class {event}">'
+    logged = frequencies is not None and np.isfinite(frequencies).any()
+    share = float(np.nanmean(frequencies)) if logged else math.nan
+    return (
+        str(event),
+        _number(share, ".1%"),
+        f'<div class="figures">{figures}</div>',
+        _players(clips, page_dir, "clips"),
+    )
+
+
+def _example_frames(path: Path) -> dict[int, np.ndarray]:
+    """The frames of each class's examples in ``events/examples.npz`` (``{}`` without it)."""
+    if not path.is_file():
+        return {}
+    with np.load(path) as examples:
+        events, frames = examples["events"], examples["frames"]
+    return {int(e): frames[events == e] for e in np.unique(events)}
+
+
+# -------------------------------------------------------------------------------- figures
+def _draw_frames(frames: np.ndarray, out: Path) -> None:
+    """Up to :data:`FRAMES_PER_CLASS` grayscale frames side by side, 2 pixels apart."""
+    frames = frames[:FRAMES_PER_CLASS]
+    gap = np.full((frames.shape[1], 2), 255, dtype=np.uint8)
+    strip = np.hstack([part for frame in frames for part in (frame, gap)][:-1])
+    out.parent.mkdir(parents=True, exist_ok=True)
+    imsave(out, strip, cmap="gray", vmin=0, vmax=255)
+
+
+def _draw_spectrogram(clip: Clip, out: Path) -> None:
+    """The spectrogram of ``clip`` as the event gallery draws it (dB, -100 to 0)."""
+    figure = Figure(figsize=(2.4, 1.5))
+    axis = figure.add_axes((0.22, 0.26, 0.74, 0.68))
+    freqs, times, power = spectrogram(clip.samples, fs=clip.sample_rate, nperseg=256, noverlap=192)
+    axis.pcolormesh(
+        times * 1000, freqs / 1000, 10 * np.log10(power + 1e-10), shading="auto", vmin=-100, vmax=0
+    )
+    axis.set_xlabel("ms", fontsize=7)
+    axis.set_ylabel("kHz", fontsize=7)
+    axis.tick_params(labelsize=6)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(out, dpi=100)
+
+
+def _draw_run_curves(run: RunData, out: Path) -> None:
+    """The run's score and intrinsic reward over steps; for AEP's family also its phase and
+    number of event classes, and the classes' frequencies per rollout."""
+    frequencies = _class_frequencies(run.metrics)
+    panels = 4 if frequencies else 2
+    figure = Figure(figsize=(3.6 * panels, 2.8), layout="constrained")
+    axes = figure.subplots(1, panels, squeeze=False)[0]
+    score = SCORE_CURVES[score_columns([run])[run.config.env]]
+    for axis, kind in zip(axes, (score, "intrinsic"), strict=False):
+        _line(axis, *run_series(run, kind), Y_LABELS[kind])
+    if frequencies:
+        _draw_phases(axes[2], run.metrics)
+        _draw_frequencies(axes[3], run.metrics["global_step"], frequencies)
+    for axis in axes:
+        axis.set_xlabel("agent steps")
+        axis.xaxis.set_major_formatter(EngFormatter(sep=""))
+        axis.grid(alpha=0.3)
+    figure.savefig(out, dpi=100)
+
+
+def _line(axis: Axes, steps: np.ndarray, values: np.ndarray, label: str) -> None:
+    if len(steps):
+        axis.plot(steps, values, color="C0", linewidth=1.5, marker="." if len(steps) < 20 else "")
+    else:
+        axis.text(0.5, 0.5, "no data yet", ha="center", va="center", transform=axis.transAxes)
+    axis.set_ylabel(label)
+
+
+def _draw_phases(axis: Axes, metrics: Mapping[str, np.ndarray]) -> None:
+    """AEP's phase (1: clustering sounds, 2: predicting event classes) and ``n_events`` (its
+    sound clusters in phase 1, then its event classes), per update."""
+    steps = metrics["global_step"]
+    axis.step(steps, metrics["n_events"], where="post", color="C2")
+    axis.set_ylabel("clusters, then event classes", color="C2")
+    phase = axis.twinx()
+    phase.step(steps, metrics["phase"], where="post", color="C1", linestyle="--")
+    phase.set_ylim(0.5, 2.5)
+    phase.set_yticks([1, 2])
+    phase.set_ylabel("phase", color="C1")
+
+
+def _draw_frequencies(axis: Axes, steps: np.ndarray, frequencies: Mapping[int, np.ndarray]) -> None:
+    """Each class's share of a rollout's steps, stacked, a bar per rollout after phase 1."""
+    values = np.stack(list(frequencies.values()))
+    logged = np.isfinite(values).any(axis=0)
+    # A rollout's bar spans its own steps: those since the update before.
+    widths = np.diff(np.concatenate([[0.0], steps]))[logged]
+    bottom = np.zeros(int(logged.sum()))
+    for event, shares in zip(frequencies, np.nan_to_num(values[:, logged]), strict=True):
+        axis.bar(steps[logged] - widths, shares, widths, bottom, align="edge",
+                 color=f"C{event % 10}", linewidth=0)  # fmt: skip
+        bottom += shares
+    axis.set_ylabel("event-class frequency")
+    axis.set_ylim(0, 1)
+
+
+# ---------------------------------------------------------------------------- sound pages
+def _write_sounds_page(directory: Path, out: Path, slug: str) -> str:
+    """``sounds/<slug>/index.html`` of one ``noisy-agents sounds`` output directory; returns
+    its path relative to ``out``."""
+    page_dir = out / "sounds" / slug
+    page_dir.mkdir(parents=True, exist_ok=True)
+    profiles = {
+        path.stem: json.loads(path.read_text()) for path in sorted(directory.glob("*.json"))
+    }
+    profiles = {name: p for name, p in profiles.items() if isinstance(p, dict) and "classes" in p}
+    contents = " · ".join(_link(f"#{name}", p["env"]) for name, p in profiles.items())
+    body = [
+        f"<h1>What the games' sounds mean: {escape(slug)}</h1>",
+        "<p>Measured by <code>noisy-agents sounds</code> (docs/sounds.md says how).</p>",
+        _render_markdown((directory / "sounds.md").read_text()),
+        f"<p>Each env's classes: {contents}</p>",
+        *(_sound_profile(p, directory, name, page_dir) for name, p in profiles.items()),
+    ]
+    (page_dir / "index.html").write_text(
+        _page(f"Sounds: {slug}", "\n".join(body), _relative(out / "index.html", page_dir))
+    )
+    return f"sounds/{slug}/index.html"
+
+
+def _sound_profile(profile: Mapping[str, Any], directory: Path, name: str, page_dir: Path) -> str:
+    """One env of a sound analysis: its figures, and a row per AEP event class with its
+    numbers and its clips (where the analysis kept them)."""
+    folder = SOUNDS_CLIPS.format(name=name)
+    clips = read_clips(directory / folder)
+    rows = [
+        (
+            str(c["index"]),
+            _number(c["frequency"], ".1%"),
+            _number(c["level_db"], ".1f"),
+            _number(c["reward_lift"], ".2f"),
+            _number(c["life_loss_lift"], ".2f"),
+            f"{c['top_action']} ({_number(c['top_action_lift'], '.2f')})",
+            _number(c["separation"], ".2f"),
+            *([_players(clips.get(c["index"], []), page_dir, folder)] if clips else []),
+        )
+        for c in profile["classes"]
+    ]
+    header = ("class", "frequency", "level (dB)", "reward lift", "life-loss lift",
+              "top action (lift)", "separation", *(["example clips"] if clips else []))  # fmt: skip
+    kept = "" if clips else " The analysis kept no clips of this env to hear."
+    return (
+        f'<h2 id="{escape(name)}">{escape(profile["env"])}: {escape(profile["category"])}</h2>\n'
+        f"<p>{escape(profile['reason'])}; policy {escape(str(profile['policy']))}, "
+        f"{profile['steps']:,} steps. Lift: how much more often the class occurs with a "
+        "reward (or a life loss, or an episode end) in its step or the one before than "
+        f"overall; 1 is chance.{kept}</p>\n"
+        + _copy_image(directory / f"{name}.png", page_dir, f"{profile['env']}: level and classes")
+        + _copy_image(directory / f"{name}-classes.png", page_dir, f"{profile['env']}: classes")
+        + _table(header, rows)
+    )

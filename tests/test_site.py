@@ -1,0 +1,343 @@
+"""The web report (``noisy-agents report DIR --html OUT``) of real tiny runs and a real sound
+analysis, opened from ``file://`` in headless Chromium (Debian's, driven by Playwright): every
+page loads with no console error and no failed request, every image and clip loads, the clips
+are those of their event class, the tables hold the markdown report's numbers, and every link
+resolves. Screenshots of every page go to the tests' temp dir. Also: TensorBoard's audio tab."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+from urllib.parse import unquote, urlparse
+
+import numpy as np
+import pytest
+from scipy.io import wavfile
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+from test_trainer import tiny_config, train
+
+from noisy_agents.cli import main
+from noisy_agents.experiments.report import write_report
+from noisy_agents.experiments.sounds import analyse, profile_sounds, record_sounds
+from noisy_agents.runs import DONE_MARKER
+
+CHROMIUM = shutil.which("chromium")
+#: Episodes of 30 steps, so that tiny runs have scores in the tables.
+SHORT_EPISODES = {"max_episode_steps": 30}
+SOUND_STEPS = 256
+SOUND_ENVS = 4
+#: Each <audio>'s duration, the <img>s and links, and its clips as decoded by the browser:
+#: fetched from the element's own source and decoded by the Web Audio API at its sample rate.
+READ_PAGE = """async () => {
+  const audios = [...document.querySelectorAll('audio')];
+  await Promise.all(audios.map(a => a.readyState >= 1 ? null : new Promise(done => {
+    a.addEventListener('loadedmetadata', done, {once: true});
+    a.addEventListener('error', done, {once: true});
+  })));
+  const load = src => new Promise((done, fail) => {
+    const request = new XMLHttpRequest();
+    request.open('GET', src);
+    request.responseType = 'arraybuffer';
+    request.onload = () => done(request.response);
+    request.onerror = () => fail(new Error('cannot read ' + src));
+    request.send();
+  });
+  const clips = [];
+  for (const a of audios) {
+    const rate = Number(a.dataset.rate);
+    const context = new OfflineAudioContext(1, 1, rate);
+    const decoded = await context.decodeAudioData(await load(a.currentSrc));
+    clips.push({
+      src: a.currentSrc, duration: a.duration, error: a.error && a.error.code,
+      event: Number(a.dataset.event), samples: Number(a.dataset.samples), rate: rate,
+      row: a.closest('tr').cells[0].innerText.trim(),
+      decoded: Array.from(decoded.getChannelData(0)),
+    });
+  }
+  return {
+    clips: clips,
+    images: [...document.images].map(i => [i.currentSrc, i.complete && i.naturalWidth]),
+    links: [...document.querySelectorAll('a[href]')].map(a => a.href),
+    tables: [...document.querySelectorAll('table')].map(t =>
+      [...t.rows].map(r => [...r.cells].map(c => c.innerText.trim()))),
+  };
+}"""
+
+
+@dataclass
+class Page:
+    """What the browser found on one page."""
+
+    path: Path
+    problems: list[str] = field(default_factory=list)
+    clips: list[dict] = field(default_factory=list)
+    images: list[list] = field(default_factory=list)
+    links: list[str] = field(default_factory=list)
+    tables: list[list[list[str]]] = field(default_factory=list)
+
+
+# ------------------------------------------------------------------------------ fixtures
+@pytest.fixture(scope="module")
+def browser():
+    if CHROMIUM is None:
+        pytest.fail(
+            "error: the web report's tests need Chromium: apt-get install chromium", pytrace=False
+        )
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as playwright:
+        # File access from a file:// page lets the test read a player's clip as the page does.
+        chromium = playwright.chromium.launch(
+            executable_path=CHROMIUM, headless=True, args=["--allow-file-access-from-files"]
+        )
+        yield chromium
+        chromium.close()
+
+
+def train_record(root: Path, runs: list[tuple[str, str, int, dict]]) -> Path:
+    """A record of one sweep, ``tiny``, of finished real runs (env, method, seed, overrides)."""
+    sweep = root / "tiny"
+    for env, method, seed, overrides in runs:
+        run_dir = sweep / env.replace("/", "-") / method / f"seed{seed}"  # as sweeps name them
+        train(
+            tiny_config(root, env=env, method=method, seed=seed, run_dir=str(run_dir), **overrides)
+        )
+        (run_dir / DONE_MARKER).write_text("")
+    (sweep / "sweep.json").write_text(json.dumps({"name": "tiny", "metric": "mean"}))
+    return root
+
+
+@pytest.fixture(scope="module")
+def record(tmp_path_factory) -> Path:
+    """An AEP run (phase 2 from its second rollout) and two random-policy runs on Frostbite,
+    one without TensorBoard audio; and an unfinished run, which ``--finished`` leaves out."""
+    short = {"steps": 128, "env_options": SHORT_EPISODES}
+    root = train_record(tmp_path_factory.mktemp("record"), [
+        ("Frostbite", "aep", 0, short),
+        ("Frostbite", "random", 0, short),
+        ("Frostbite", "random", 1, {**short, "tb_audio": False}),
+    ])  # fmt: skip
+    unfinished = root / "tiny" / "Frostbite" / "random" / "seed2"
+    train(tiny_config(root, method="random", seed=2, run_dir=str(unfinished), **short))
+    return root
+
+
+def write_class_clips(out: Path, env: str) -> dict[int, np.ndarray]:
+    """What ``noisy-agents sounds`` keeps of each class to hear (``<env>-clips/``, as AEP's
+    ``event_<class>_<i>.wav``): the first 3 clips of each class, from the same recording and
+    classes as :func:`analyse`'s (same seed). Returns them by class, as 16-bit PCM."""
+    recording = record_sounds(env, SOUND_STEPS, SOUND_ENVS)
+    _, labels, _ = profile_sounds(recording)
+    clips = recording.clips.reshape(labels.size, -1)
+    (out / f"{env}-clips").mkdir()
+    kept = {}
+    for event in np.unique(labels):
+        pcm = np.round(np.clip(clips[labels.ravel() == event][:3], -1, 1) * 32767).astype(np.int16)
+        for i, clip in enumerate(pcm):
+            path = out / f"{env}-clips" / f"event_{event:02d}_{i}.wav"
+            wavfile.write(path, recording.sample_rate, clip)
+        kept[int(event)] = pcm
+    return kept
+
+
+@pytest.fixture(scope="module")
+def sounds(tmp_path_factory) -> tuple[Path, dict[int, np.ndarray]]:
+    out = tmp_path_factory.mktemp("sounds") / "frostbite-sounds"
+    analyse(["Frostbite"], out, SOUND_STEPS, SOUND_ENVS)
+    return out, write_class_clips(out, "Frostbite")
+
+
+@pytest.fixture(scope="module")
+def site(record, sounds, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("site") / "site"
+    argv = ["report", str(record), "--html", str(out), "--finished", "--sounds", str(sounds[0])]
+    assert main(argv) == 0
+    return out
+
+
+def visit(browser, path: Path, screenshot: Path) -> Page:
+    """Open ``path`` from file://, wait for its clips' metadata, read it and screenshot it."""
+    page = browser.new_page(viewport={"width": 1280, "height": 900})
+    found = Page(path)
+    page.on("console", lambda m: found.problems.append(f"console {m.type}: {m.text}")
+            if m.type in ("error", "warning") else None)  # fmt: skip
+    page.on("pageerror", lambda error: found.problems.append(f"script error: {error}"))
+    page.on("requestfailed", lambda r: found.problems.append(f"failed: {r.url} ({r.failure})"))
+    page.goto(path.as_uri(), wait_until="load")
+    read = page.evaluate(READ_PAGE)
+    found.clips, found.images, found.links = read["clips"], read["images"], read["links"]
+    found.tables = read["tables"]
+    page.screenshot(path=screenshot, full_page=True)
+    page.close()
+    return found
+
+
+@pytest.fixture(scope="module")
+def pages(site, browser, tmp_path_factory) -> dict[str, Page]:
+    """Every page reachable from the index by its links, by path below the site."""
+    shots = tmp_path_factory.mktemp("screenshots")
+    found: dict[str, Page] = {}
+    queue = [site / "index.html"]
+    while queue:
+        path = queue.pop()
+        name = path.relative_to(site).as_posix()
+        if name in found:
+            continue
+        found[name] = visit(browser, path, shots / (name.replace("/", "_") + ".png"))
+        for link in found[name].links:
+            target = Path(unquote(urlparse(link).path))
+            if target.suffix == ".html":
+                queue.append(target)
+    return found
+
+
+def file_of(url: str) -> Path:
+    assert url.startswith("file://"), url
+    return Path(unquote(urlparse(url).path))
+
+
+def same_samples(decoded: list[float], pcm: np.ndarray) -> bool:
+    """Whether the browser's decoding of a clip is the 16-bit ``pcm``, sample for sample (within
+    one step: decoders scale by 2**15 or 2**15 - 1)."""
+    return len(decoded) == len(pcm) and np.abs(np.array(decoded) * 32768 - pcm).max() <= 1.0
+
+
+# --------------------------------------------------------------------------------- tests
+def test_every_page_loads_with_its_images_clips_and_links(pages, site):
+    assert sorted(pages) == [
+        "index.html",
+        "runs/tiny/Frostbite/aep/seed0/index.html",
+        "runs/tiny/Frostbite/random/seed0/index.html",
+        "runs/tiny/Frostbite/random/seed1/index.html",
+        "sounds/frostbite-sounds/index.html",
+    ]  # the unfinished run is not in a --finished report
+    for name, page in pages.items():
+        assert page.problems == [], name
+        assert page.images and all(width > 0 for _, width in page.images), (name, page.images)
+        for link in page.links:
+            assert file_of(link).is_file(), (name, link)
+            assert site in file_of(link).parents, (name, link)  # the site holds what it shows
+        for clip in page.clips:
+            assert clip["error"] is None, (name, clip["src"])
+            length = clip["samples"] / clip["rate"]
+            assert abs(clip["duration"] - length) <= 1 / clip["rate"], (name, clip["src"])
+            assert len(clip["decoded"]) == clip["samples"]
+    assert not pages["runs/tiny/Frostbite/random/seed0/index.html"].clips
+    aep = pages["runs/tiny/Frostbite/aep/seed0/index.html"].clips
+    assert aep and {clip["rate"] for clip in aep} == {31_400}
+
+
+def test_a_class_row_plays_that_class_clips(pages, record):
+    """Each player sits in its class's row, and what the browser decodes from its source is,
+    sample for sample, the next of that class's examples that AEP kept (examples.npz)."""
+    with np.load(record / "tiny/Frostbite/aep/seed0/events/examples.npz") as examples:
+        events, clips = examples["events"], examples["clips"]
+    pcm = np.round(np.clip(clips, -1, 1) * 32767)
+    played = pages["runs/tiny/Frostbite/aep/seed0/index.html"].clips
+    assert {clip["event"] for clip in played} == set(np.unique(events).tolist())
+    heard: dict[int, int] = {}
+    for clip in played:
+        event = clip["event"]
+        assert clip["row"] == str(event)
+        index = heard.get(event, 0)
+        assert same_samples(clip["decoded"], pcm[events == event][index]), (event, index)
+        heard[event] = index + 1
+
+
+def test_the_sound_analysis_page_plays_each_class_clips(pages, sounds):
+    _, kept = sounds
+    page = pages["sounds/frostbite-sounds/index.html"]
+    assert {clip["event"] for clip in page.clips} == set(kept)
+    for clip in page.clips:
+        index = int(re.search(r"_(\d+)\.wav$", clip["src"]).group(1))
+        assert clip["row"] == str(clip["event"])
+        assert same_samples(clip["decoded"], kept[clip["event"]][index])
+    # Its tables: the analysis's own table first, then a row per class of the env.
+    profile = json.loads((sounds[0] / "Frostbite.json").read_text())
+    assert page.tables[0][1][:2] == ["Frostbite", profile["category"]]
+    assert len(page.tables[1]) == 1 + len(profile["classes"])
+
+
+def markdown_tables(text: str) -> list[list[list[str]]]:
+    """The cells of every table of a markdown report, bold marks dropped."""
+    tables: list[list[list[str]]] = []
+    rows: list[list[str]] = []
+    for line in [*text.splitlines(), ""]:
+        if line.startswith("|"):
+            if not re.fullmatch(r"\|(?:-+:?\|)+", line):
+                rows.append([cell.strip().replace("**", "") for cell in line[1:-1].split("|")])
+        elif rows:
+            tables.append(rows)
+            rows = []
+    return tables
+
+
+def test_the_index_shows_the_markdown_reports_tables_and_numbers(pages, record, site, tmp_path):
+    markdown = write_report(record, tmp_path / "report.md", finished_only=True).read_text()
+    assert (site / "report.md").read_text() == markdown
+    tables = markdown_tables(markdown)
+    assert any(re.search(r"\d\.\d+ \[", cell) for row in tables[0] for cell in row)  # intervals
+    index = pages["index.html"]
+    assert index.tables[: len(tables)] == tables
+    # Then the runs' table, linking each run's page.
+    assert index.tables[len(tables)][1:] == [
+        ["tiny", "Frostbite", "aep", "seed0 ♪"],
+        ["tiny", "Frostbite", "random", "seed0 seed1"],
+    ]
+
+
+def test_tensorboard_hears_the_rollouts_and_the_event_classes(record):
+    run = record / "tiny" / "Frostbite"
+    audio = EventAccumulator(str(run / "aep" / "seed0" / "tb"), size_guidance={"audio": 0})
+    audio.Reload()
+    clips = sorted(p.stem for p in (run / "aep" / "seed0" / "events" / "clips").glob("*.wav"))
+    assert sorted(audio.Tags()["audio"]) == sorted(
+        [f"events/{name}" for name in clips] + [f"heard/top_intrinsic_{i}" for i in range(3)]
+    )
+    heard = audio.Audio("heard/top_intrinsic_0")[-1]
+    assert (heard.sample_rate, heard.length_frames, heard.step) == (31_400, 2048, 128)
+    for seed, tags in ((0, 3), (1, 0)):  # seed 1 trained with --no-tb-audio
+        quiet = EventAccumulator(str(run / "random" / f"seed{seed}" / "tb"))
+        quiet.Reload()
+        assert len(quiet.Tags()["audio"]) == tags
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        ([], "report writes --out F.md, --html DIR or both"),
+        (["--out", "r.md", "--sounds", "s"], "--sounds adds pages to the web report"),
+        (["--html", "site", "--sounds", "."], "is not a 'noisy-agents sounds' output"),
+    ],
+)
+def test_report_errors_are_one_line(argv, message, record, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["report", str(record), *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and message in err[0]
+    assert not (tmp_path / "site").exists()
+
+
+@pytest.mark.slow
+def test_billiard_and_doom_pages_play_at_their_own_sample_rates(browser, tmp_path):
+    # Billiard's collisions are rare under a fresh policy: phase 1 needs more steps to hear two.
+    billiard = {"collect_steps": 512, "encoder_dim": 32, "hidden_dim": 32}
+    root = train_record(tmp_path / "record", [
+        ("Billiard", "aep", 0, {"steps": 640, "reward_options": billiard}),
+        ("Doom/DefendTheCenter", "aep", 0, {"steps": 128, "vectorization": "sync"}),
+    ])  # fmt: skip
+    assert main(["report", str(root), "--html", str(tmp_path / "site")]) == 0
+    for env, rate in (("Billiard", 44_100), ("Doom-DefendTheCenter", 22_050)):
+        run = Path("tiny") / env / "aep" / "seed0"
+        with np.load(root / run / "events" / "examples.npz") as saved:
+            samples = saved["clips"].shape[1]
+        page = visit(
+            browser, tmp_path / "site" / "runs" / run / "index.html", tmp_path / f"{env}.png"
+        )
+        assert page.problems == [] and page.clips
+        for clip in page.clips:
+            assert clip["error"] is None and clip["rate"] == rate
+            assert abs(clip["duration"] - samples / rate) <= 1 / rate
