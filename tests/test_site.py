@@ -125,29 +125,30 @@ def record(tmp_path_factory) -> Path:
     return root
 
 
-def write_class_clips(out: Path, env: str) -> dict[int, np.ndarray]:
-    """What ``noisy-agents sounds`` keeps of each class to hear (``<env>-clips/``, as AEP's
-    ``event_<class>_<i>.wav``): the first 3 clips of each class, from the same recording and
-    classes as :func:`analyse`'s (same seed). Returns them by class, as 16-bit PCM."""
+def expected_class_clips(env: str) -> dict[int, np.ndarray]:
+    """What ``noisy-agents sounds`` should keep of each class to hear: the first 3 clips of each
+    class, from the same recording and classes as :func:`analyse`'s (same seed), as 16-bit PCM."""
     recording = record_sounds(env, SOUND_STEPS, SOUND_ENVS)
     _, labels, _ = profile_sounds(recording)
     clips = recording.clips.reshape(labels.size, -1)
-    (out / f"{env}-clips").mkdir()
-    kept = {}
-    for event in np.unique(labels):
-        pcm = np.round(np.clip(clips[labels.ravel() == event][:3], -1, 1) * 32767).astype(np.int16)
-        for i, clip in enumerate(pcm):
-            path = out / f"{env}-clips" / f"event_{event:02d}_{i}.wav"
-            wavfile.write(path, recording.sample_rate, clip)
-        kept[int(event)] = pcm
-    return kept
+    return {
+        int(event): np.round(np.clip(clips[labels.ravel() == event][:3], -1, 1) * 32767).astype(
+            np.int16
+        )
+        for event in np.unique(labels)
+    }
 
 
 @pytest.fixture(scope="module")
 def sounds(tmp_path_factory) -> tuple[Path, dict[int, np.ndarray]]:
     out = tmp_path_factory.mktemp("sounds") / "frostbite-sounds"
     analyse(["Frostbite"], out, SOUND_STEPS, SOUND_ENVS)
-    return out, write_class_clips(out, "Frostbite")
+    expected = expected_class_clips("Frostbite")
+    for event, pcm in expected.items():  # analyse wrote them: the same samples, as WAV
+        for i, clip in enumerate(pcm):
+            rate, written = wavfile.read(out / "Frostbite-clips" / f"event_{event:02d}_{i}.wav")
+            assert rate == 31_400 and np.array_equal(written, clip)
+    return out, expected
 
 
 @pytest.fixture(scope="module")

@@ -37,6 +37,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from gymnasium.vector import VectorEnv  # noqa: E402
+from scipy.io import wavfile  # noqa: E402
 
 from noisy_agents.audio import make_sound_features  # noqa: E402
 from noisy_agents.envs import make  # noqa: E402
@@ -66,6 +67,8 @@ NOVELTY_THRESHOLD = 1.2
 MAX_CLUSTERS = 64
 MAX_EVENTS = 16
 EXAMPLES_PER_CLASS = 4
+#: Clips of each class kept to hear (``<env>-clips/``), as AEP keeps its own.
+CLIPS_PER_CLASS = 3
 
 
 @dataclass
@@ -520,6 +523,20 @@ def draw_class_gallery(recording: SoundRecording, labels: np.ndarray, out: Path)
     )
 
 
+def write_class_clips(recording: SoundRecording, labels: np.ndarray, out: Path) -> Path:
+    """The first :data:`CLIPS_PER_CLASS` clips of each class as 16-bit WAV files
+    ``out/event_<class>_<i>.wav`` at the env's sample rate, as AEP keeps a run's
+    (``events/clips/``); the web report plays them."""
+    out.mkdir(parents=True, exist_ok=True)
+    flat = labels.ravel()
+    clips = recording.clips.reshape(flat.size, -1)
+    for k in np.unique(flat):
+        for i, index in enumerate(np.flatnonzero(flat == k)[:CLIPS_PER_CLASS]):
+            pcm = np.round(np.clip(clips[index], -1.0, 1.0) * 32767).astype(np.int16)
+            wavfile.write(out / f"event_{k:02d}_{i}.wav", recording.sample_rate, pcm)
+    return out
+
+
 def markdown_table(profiles: list[SoundProfile]) -> str:
     """One row per env: the category and the numbers behind it."""
     lines = [
@@ -546,7 +563,7 @@ def analyse(
     policy_dir: str | Path | None = None,
 ) -> list[SoundProfile]:
     """Record, profile and draw every env; writes ``sounds.md``, ``sounds.csv`` and per env
-    ``<env>.json``, ``<env>.png`` and ``<env>-classes.png`` under ``out_dir``."""
+    ``<env>.json``, ``<env>.png``, ``<env>-classes.png`` and ``<env>-clips/`` under ``out_dir``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     policy = "random" if policy_dir is None else str(policy_dir)
@@ -558,6 +575,7 @@ def analyse(
         (out / f"{name}.json").write_text(json.dumps(asdict(profile), indent=2) + "\n")
         draw_profile(recording, profile, labels, out / f"{name}.png")
         draw_class_gallery(recording, labels, out / f"{name}-classes.png")
+        write_class_clips(recording, labels, out / f"{name}-clips")
         profiles.append(profile)
     (out / "sounds.md").write_text(markdown_table(profiles))
     rows = [p.row() for p in profiles]
