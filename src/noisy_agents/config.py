@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from noisy_agents.errors import UserError
+from noisy_agents.tracking import TRACKERS
 
 #: The largest seed every RNG takes (numpy's and ALE's are 32-bit).
 MAX_SEED = 2**32 - 1
@@ -28,6 +29,7 @@ RUNTIME_KEYS = (
     "vectorization",
     "keep_checkpoints",
     "tb_audio",
+    "track",
 )
 #: What a run's networks compute in: float32, or bfloat16 (mixed precision: see ActorCritic and
 #: the reward modules' ``precision`` option).
@@ -108,6 +110,7 @@ class TrainConfig:
     tb_audio: bool = knob(
         True, "at each periodic checkpoint, clips heard (and AEP's event clips) to TensorBoard"
     )
+    track: str = knob("none", "also log to an experiment tracker: none or wandb (an extra)")
 
     @property
     def batch_size(self) -> int:
@@ -153,6 +156,8 @@ class TrainConfig:
                 f"rollout_steps x num_envs ({self.batch_size}) must be divisible by "
                 f"num_minibatches ({self.num_minibatches})"
             )
+        if self.track not in TRACKERS:
+            raise UserError(f"--track must be one of {', '.join(TRACKERS)}, got '{self.track}'")
         if self.device not in ("auto", "cpu", "cuda"):
             raise UserError(f"--device must be auto, cpu or cuda, got '{self.device}'")
         if self.precision not in PRECISIONS:

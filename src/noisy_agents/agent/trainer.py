@@ -45,6 +45,7 @@ from noisy_agents.provenance import resume_record, run_provenance
 from noisy_agents.rewards import EnvSpec, Transitions, make_reward, reward_class
 from noisy_agents.rewards.random_rollouts import warm_up
 from noisy_agents.runs import RunDirectory
+from noisy_agents.tracking import WandbTracker, make_tracker
 
 #: What a resume that cannot replay its envs (see ``envs/replay.py``) still continues.
 RESUMED_EPISODES = (
@@ -206,6 +207,8 @@ class Trainer:
             self.episodes_log.keep_rows(lambda row: int(row["global_step"]) <= self.global_step)
         # Scalars are logged at global_step: a resumed run drops what came after its checkpoint.
         self.writer = SummaryWriter(str(run.tensorboard), purge_step=self.global_step + 1)
+        #: ``--track``'s experiment tracker (W&B), started with training.
+        self.tracker: WandbTracker | None = None
 
     # ----------------------------------------------------------------------------- the loop
     def train(self) -> Path:
@@ -238,6 +241,9 @@ class Trainer:
         try:
             if self.update == 0:
                 self._warm_up()
+            self.tracker = make_tracker(
+                config.track, self.run.path, config.to_dict(), self.run.provenance() or {}
+            )
             next_image, next_sound = self.next_observation
             # Steps/s covers whole iterations (rollout, rewards, update, logging, checkpoint), so
             # that it compares with other trainers' wall-clock rates; not the warm-up.
@@ -331,6 +337,8 @@ class Trainer:
         finally:
             progress.close()
             self.writer.close()
+            if self.tracker is not None:
+                self.tracker.close()
             self.envs.close()
             self._lock.close()
         return self.run.path
@@ -469,9 +477,15 @@ class Trainer:
             **{f"reward/{k}": v for k, v in reward_losses.items()},
         }
         self.metrics_log.append(row)
-        for key, value in row.items():
-            if key != "update" and isinstance(value, int | float) and math.isfinite(value):
-                self.writer.add_scalar(key, value, self.global_step)
+        scalars = {
+            key: value
+            for key, value in row.items()
+            if key != "update" and isinstance(value, int | float) and math.isfinite(value)
+        }
+        for key, value in scalars.items():
+            self.writer.add_scalar(key, value, self.global_step)
+        if self.tracker is not None:
+            self.tracker.log(scalars, self.global_step)
 
     def _log_audio(self, sounds: torch.Tensor, intrinsic_raw: torch.Tensor) -> None:
         """TensorBoard's audio tab: the rollout's :data:`TB_CLIPS` clips of the highest
@@ -479,17 +493,18 @@ class Trainer:
         module has just saved in ``events/clips/`` (``events/``, AEP's family)."""
         clips = sounds.reshape(-1, sounds.shape[-1]).cpu()
         top = intrinsic_raw.reshape(-1).cpu().topk(min(TB_CLIPS, len(clips))).indices
-        for rank, index in enumerate(top.tolist()):
-            self.writer.add_audio(
-                f"heard/top_intrinsic_{rank}",
-                clips[index].clamp(-1.0, 1.0)[None],
-                self.global_step,
-                self.spec.sample_rate,
-            )
+        heard = [
+            (f"heard/top_intrinsic_{rank}", clips[index].clamp(-1.0, 1.0), self.spec.sample_rate)
+            for rank, index in enumerate(top.tolist())
+        ]
         for path in sorted((self.run.events / "clips").glob("event_*.wav")):
             sample_rate, pcm = wavfile.read(path)
-            clip = torch.from_numpy(pcm.astype(np.float32) / 32767.0)[None]
-            self.writer.add_audio(f"events/{path.stem}", clip, self.global_step, sample_rate)
+            clip = torch.from_numpy(pcm.astype(np.float32) / 32767.0)
+            heard.append((f"events/{path.stem}", clip, sample_rate))
+        for tag, clip, sample_rate in heard:
+            self.writer.add_audio(tag, clip[None], self.global_step, sample_rate)
+            if self.tracker is not None:
+                self.tracker.audio(tag, clip.numpy(), sample_rate, self.global_step)
 
     def _progress_fields(self, sps: float, module_metrics: dict[str, float]) -> dict[str, Any]:
         returns = list(self.recent_returns)
