@@ -8,8 +8,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
+from rollouts import TinyHearingEnv
 from scipy.io import wavfile
 from test_trainer import tiny_config
 
@@ -208,27 +208,12 @@ def test_random_collection_asks_for_random_actions_only_in_phase_one():
     assert not make_reward("aep", SPEC, CPU).random_actions
 
 
-class SilentRoom(gym.Env):
+class SilentRoom(TinyHearingEnv):
     """Images that change with every step and never a sound: a phase 1 that hears nothing."""
-
-    metadata = {"sound_sample_rate": 8000}
-
-    def __init__(self) -> None:
-        self.observation_space = spaces.Dict(
-            image=spaces.Box(0, 255, (4, 84, 84), np.uint8),
-            sound=spaces.Box(-1.0, 1.0, (256,), np.float32),
-        )
-        self.action_space = spaces.Discrete(3)
-        self.t = 0
 
     def _obs(self) -> dict[str, np.ndarray]:
         image = np.full((4, 84, 84), self.t % 256, dtype=np.uint8)
-        return {"image": image, "sound": np.zeros(256, dtype=np.float32)}
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self.t = 0
-        return self._obs(), {}
+        return {"image": image, "sound": np.zeros(64, dtype=np.float32)}
 
     def step(self, action):
         self.t += 1

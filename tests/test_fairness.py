@@ -7,9 +7,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
-from rollouts import StatelessReward
+from rollouts import StatelessReward, TinyHearingEnv
 from test_aep import SPEC, synthetic_batch
 from test_trainer import TINY_AEP, tiny_config, train
 
@@ -37,29 +36,14 @@ def test_phase_two_statistics_see_only_phase_two_rewards(tmp_path):
 
 
 # ------------------------------------------------------------------------ time limits
-class ThreeStepEnv(gym.Env):
+class ThreeStepEnv(TinyHearingEnv):
     """Reward 1 on each of 3 steps; the game ends on the time limit's last step (terminated and
     truncated at once). The final image equals the first, so a wrong bootstrap from V(final)
     turns the finite return 1 + g + g^2 into an infinite-horizon one."""
 
-    metadata = {"sound_sample_rate": 8000}
-
-    def __init__(self) -> None:
-        self.observation_space = spaces.Dict(
-            image=spaces.Box(0, 255, (4, 84, 84), np.uint8),
-            sound=spaces.Box(-1.0, 1.0, (64,), np.float32),
-        )
-        self.action_space = spaces.Discrete(2)
-        self.t = 0
-
     def _obs(self) -> dict[str, np.ndarray]:
         image = np.full((4, 84, 84), 80 * (self.t % 3), dtype=np.uint8)
         return {"image": image, "sound": np.zeros(64, dtype=np.float32)}
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self.t = 0
-        return self._obs(), {}
 
     def step(self, action):
         self.t += 1
