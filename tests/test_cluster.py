@@ -124,10 +124,12 @@ def test_a_lost_node_costs_no_human_step(cluster, tmp_path):
     assert len(starts) == 2 and starts[1]["retry_of"] == 1
     assert starts[1]["ray_node_id"] == cluster.head_node.node_id
     assert "ended without finishing" in starts[1]["cause"]
-    # metrics.csv gets an update's row just before its checkpoint is written.
-    assert killed_at - 1 <= starts[1]["from_update"] <= killed_at + 1
     (resume,) = RunDirectory(killed).provenance()["resumes"]
     assert resume["exact"] and resume["ray_node_id"] == cluster.head_node.node_id
+    # The retry went on from the last checkpoint, at least where the run was seen before the
+    # kill (metrics.csv gets an update's row just before its checkpoint; the node takes a
+    # moment to die, in which the run may train on).
+    assert starts[1]["from_update"] == resume["update"] >= killed_at - 1
     assert updates_logged(killed) == list(range(1, 25))
 
     # The killed run is the run an unkilled one is: the same logs, timings aside.
