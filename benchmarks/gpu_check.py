@@ -24,6 +24,8 @@ from pathlib import Path
 
 import torch
 
+from noisy_agents.nn import PRECISIONS
+
 ROOT = Path(__file__).resolve().parents[1]
 #: The tests whose runs go through ``TrainConfig.device`` (``auto``: the GPU if there is one).
 DEVICE_TESTS = [
@@ -37,7 +39,6 @@ DEVICE_TESTS = [
 ]
 METHODS = ("ppo", "aep", "rnd")
 ENV_COUNTS = (8, 64)
-PRECISIONS = ("float32", "bfloat16")
 #: Seconds the device tests may take before the check gives up on them.
 TEST_TIMEOUT = 180
 

@@ -21,7 +21,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-PRECISIONS = ("float32", "bfloat16")
+from noisy_agents.nn import PRECISIONS
 
 
 def train_pair(out: Path, method: str, seed: int, steps: int) -> None:

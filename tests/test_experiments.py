@@ -30,7 +30,7 @@ from noisy_agents.experiments.aggregate import (
 )
 from noisy_agents.experiments.plots import plot_runs
 from noisy_agents.experiments.report import write_report
-from noisy_agents.experiments.spec import preset_files
+from noisy_agents.experiments.spec import preset_config, preset_files
 from noisy_agents.experiments.sweep import DONE_MARKER, ERROR_FILE, run_sweep, train_run
 from noisy_agents.runs import RunDirectory
 
@@ -73,6 +73,34 @@ def test_every_shipped_preset_loads():
     hard = {run.config.method: run.config for run in load_sweep("paper-hard").runs}
     assert hard["aep"].extrinsic and not hard["ppo"].extrinsic and hard["aep"].num_envs == 32
     assert load_sweep("paper-hard").metric == "max"
+
+
+def test_train_presets_are_the_first_runs_of_the_sweep_presets():
+    """``train --preset NAME`` takes its choices from the YAML presets, and starts from the run
+    the sweep makes of NAME's first env and seed for the method."""
+    from noisy_agents.cli import build_parser, config_from_args
+
+    parser = build_parser()
+    with pytest.raises(SystemExit):
+        parser.parse_args(["train", "--preset", "paper-atari"])  # config.py's old name
+    for name in preset_files():
+        assert config_from_args(parser.parse_args(["train", "--preset", name])).steps > 0
+        sweep = load_sweep(name)
+        assert preset_config(name) == sweep.runs[0].config
+        for method in {run.config.method for run in sweep.runs}:
+            first = next(run.config for run in sweep.runs if run.config.method == method)
+            assert preset_config(name, method) == first
+    # What the old presets of config.py held: paper-atari is paper-intrinsic's budget.
+    billiard, intrinsic = preset_config("paper-billiard"), preset_config("paper-intrinsic")
+    assert (billiard.env, billiard.steps, billiard.num_envs) == ("Billiard", 200_000, 8)
+    assert (intrinsic.steps, intrinsic.num_envs, intrinsic.extrinsic) == (10_000_000, 8, False)
+    # A method the preset does not list takes its train block alone.
+    rnd = preset_config("smoke", "rnd")
+    assert (rnd.method, rnd.steps, rnd.reward_options) == ("rnd", 256, {})
+    with pytest.raises(UserError, match="unknown method 'curiosity'"):
+        preset_config("smoke", "curiosity")
+    with pytest.raises(UserError, match="no preset 'paper-atari'"):
+        preset_config("paper-atari")
 
 
 def test_sweep_file_expands_the_grid_with_method_overrides(tmp_path):

@@ -679,8 +679,13 @@ def test_presets_then_flags_then_options(tmp_path):
     argv = ["train", "--preset", "paper-hard", "--num-envs", "4", "--reward-option", "epochs=2"]
     config = config_from_args(build_parser().parse_args(argv))
     assert config.steps == 4_000_000 and config.extrinsic  # from the preset
+    assert (config.env, config.method) == ("Venture", "aep")  # its first env and method
     assert config.num_envs == 4  # a flag beats the preset's 32
     assert config.reward_options == {"epochs": 2}
+    # A method's own overrides come with it (plain PPO needs no --extrinsic), flags still win.
+    argv = ["train", "--preset", "paper-hard", "--method", "ppo", "--env", "Pitfall"]
+    config = config_from_args(build_parser().parse_args(argv))
+    assert (config.env, config.method, config.extrinsic) == ("Pitfall", "ppo", False)
 
 
 def test_aep_phase_one_ends_early_when_clusters_stop_growing():

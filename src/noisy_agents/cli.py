@@ -13,17 +13,11 @@ from pathlib import Path
 from typing import Any
 
 from noisy_agents import __version__
-from noisy_agents.config import (
-    MAX_SEED,
-    POSITIVE_INTS,
-    PRECISIONS,
-    PRESETS,
-    TrainConfig,
-    check_torch_threads,
-    preset,
-)
+from noisy_agents.config import CHOICES, MAX_SEED, POSITIVE_INTS, TrainConfig, check_torch_threads
 from noisy_agents.errors import UserError
 from noisy_agents.experiments.aggregate import CURVE_KINDS, run_summary
+from noisy_agents.experiments.spec import preset_config, preset_files
+from noisy_agents.nn import DEVICES, PRECISIONS
 
 
 def parse_key_values(pairs: list[str], flag: str) -> dict[str, Any]:
@@ -100,11 +94,6 @@ class ErrorLineParser(argparse.ArgumentParser):
 #: TrainConfig fields that are not a flag of their own: options come as KEY=VALUE, and the
 #: progress bar is turned off with --no-progress.
 NOT_FLAGS = ("reward_options", "env_options", "progress")
-CHOICES = {
-    "device": ("auto", "cpu", "cuda"),
-    "vectorization": ("sync", "async", "shards"),
-    "precision": PRECISIONS,
-}
 
 
 def config_flags() -> list[dataclasses.Field]:
@@ -115,7 +104,13 @@ def config_flags() -> list[dataclasses.Field]:
 def add_train_parser(commands: argparse._SubParsersAction) -> None:
     defaults = TrainConfig()
     train = commands.add_parser("train", help="train an agent (default: AEP on Frostbite, minutes)")
-    train.add_argument("--preset", choices=sorted(PRESETS), help="start from a named preset")
+    train.add_argument(
+        "--preset",
+        choices=sorted(preset_files()),
+        metavar="PRESET",
+        help="start from the first run of a sweep preset (its env, method, seed and train "
+        "values; 'sweep --list' lists them), then the flags",
+    )
     for spec in config_flags():
         flag = "--" + spec.name.replace("_", "-")
         default = getattr(defaults, spec.name)
@@ -151,7 +146,7 @@ def add_train_parser(commands: argparse._SubParsersAction) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
-    values: dict[str, Any] = preset(args.preset) if args.preset else {}
+    values = preset_config(args.preset, args.method).to_dict() if args.preset else {}
     for spec in config_flags():
         if getattr(args, spec.name) is not None:
             values[spec.name] = getattr(args, spec.name)
@@ -441,7 +436,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument("--repeats", type=positive_int, default=1, help="rounds of training runs")
     bench.add_argument("--seconds", type=positive_int, default=5, help="per env benchmark")
-    bench.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
+    bench.add_argument("--device", choices=DEVICES, default="auto")
     bench.add_argument("--torch-threads", type=int, default=0, help="0: one per core")
     bench.add_argument(
         "--precision", choices=PRECISIONS, default="float32", help="of this project's networks"

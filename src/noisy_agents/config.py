@@ -1,7 +1,11 @@
-"""Typed training configuration and named presets.
+"""Typed training configuration.
 
 Every hyper-parameter a run uses lives in :class:`TrainConfig`, is written to the run's
-``config.json``, and is enough to rerun it.
+``config.json``, and is enough to rerun it. The config stands above the parts it configures:
+their own modules define what they take (the env and reward registries and options, the
+vectorizations, devices, precisions and trackers), and the config checks a run against those
+and fills in their defaults. Named presets are the sweep files of ``experiments/presets``
+(``noisy-agents train --preset NAME``).
 """
 
 from __future__ import annotations
@@ -14,7 +18,10 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from noisy_agents.envs import VECTORIZATION_MODES, resolved_env_options
 from noisy_agents.errors import UserError
+from noisy_agents.nn import DEVICES, PRECISIONS
+from noisy_agents.rewards import reward_class
 from noisy_agents.tracking import TRACKERS
 
 #: The largest seed every RNG takes (numpy's and ALE's are 32-bit).
@@ -31,9 +38,13 @@ RUNTIME_KEYS = (
     "tb_audio",
     "track",
 )
-#: What a run's networks compute in: float32, or bfloat16 (mixed precision: see ActorCritic and
-#: the reward modules' ``precision`` option).
-PRECISIONS = ("float32", "bfloat16")
+#: Fields that take one of a few names, and those names (argparse's ``choices`` of their flags).
+CHOICES = {
+    "vectorization": VECTORIZATION_MODES,
+    "device": DEVICES,
+    "precision": PRECISIONS,
+    "track": TRACKERS,
+}
 #: Fields that take a positive integer.
 POSITIVE_INTS = (
     "steps",
@@ -79,7 +90,7 @@ class TrainConfig:
     extrinsic: bool = knob(False, "also optimise the extrinsic reward (two value heads)")
     reward_options: dict[str, Any] = knob(dict, "keyword options of the method")
     env_options: dict[str, Any] = knob(dict, "env options, e.g. sticky_actions, noop_max")
-    vectorization: str = knob("shards", "sync, async, or shards (one per core: fastest here)")
+    vectorization: str = knob("shards", "how the envs step (shards: one per core, fastest here)")
 
     # PPO (the paper's table; the rest as CleanRL's Atari PPO).
     rollout_steps: int = knob(128, "steps per env per rollout")
@@ -101,16 +112,16 @@ class TrainConfig:
     run_dir: str | None = knob(None, "where results go (runs/<env>-<method>-s<seed>-<time>)")
     checkpoint_every: int = knob(50, "updates between periodic checkpoints (latest.pt: each)")
     keep_checkpoints: int = knob(5, "periodic checkpoints kept, the newest (0: all)")
-    device: str = knob("auto", "auto, cpu or cuda")
+    device: str = knob("auto", "where the networks run (auto: CUDA where torch sees a GPU)")
     precision: str = knob(
-        "float32", "the networks in float32, or bfloat16 (mixed; fast with AMX or a GPU)"
+        "float32", "what the networks compute in (bfloat16: mixed, fast with AMX or a GPU)"
     )
     torch_threads: int = knob(0, "torch threads, and env shards (0: one per core)")
     progress: bool = knob(True, "draw a progress bar")
     tb_audio: bool = knob(
         True, "at each periodic checkpoint, clips heard (and AEP's event clips) to TensorBoard"
     )
-    track: str = knob("none", "also log to an experiment tracker: none or wandb (an extra)")
+    track: str = knob("none", "also log to an experiment tracker (wandb: an extra)")
 
     @property
     def batch_size(self) -> int:
@@ -143,10 +154,10 @@ class TrainConfig:
             if below or value > high:
                 opening = "(" if low_open else "["
                 raise UserError(f"{flag} must be in {opening}{low:g}, {high:g}], got {value}")
-        if self.vectorization not in ("sync", "async", "shards"):
-            raise UserError(
-                f"--vectorization must be sync, async or shards, got '{self.vectorization}'"
-            )
+        for name, choices in CHOICES.items():
+            value = getattr(self, name)
+            if value not in choices:
+                raise UserError(f"--{name} must be one of {', '.join(choices)}, got {value!r}")
         if not isinstance(self.keep_checkpoints, int) or self.keep_checkpoints < 0:
             raise UserError(
                 f"--keep-checkpoints must be an integer >= 0, got {self.keep_checkpoints}"
@@ -156,12 +167,6 @@ class TrainConfig:
                 f"rollout_steps x num_envs ({self.batch_size}) must be divisible by "
                 f"num_minibatches ({self.num_minibatches})"
             )
-        if self.track not in TRACKERS:
-            raise UserError(f"--track must be one of {', '.join(TRACKERS)}, got '{self.track}'")
-        if self.device not in ("auto", "cpu", "cuda"):
-            raise UserError(f"--device must be auto, cpu or cuda, got '{self.device}'")
-        if self.precision not in PRECISIONS:
-            raise UserError(f"--precision must be float32 or bfloat16, got '{self.precision}'")
         chosen = self.reward_options.get("precision", self.precision)
         if chosen != self.precision:
             raise UserError(
@@ -191,9 +196,6 @@ class TrainConfig:
         """This config with every option of the method and of the env filled in, defaults
         included: what a run saves, so that its config.json says what ran even after a default
         changes. Idempotent; comparisons go through it."""
-        from noisy_agents.envs import resolved_env_options
-        from noisy_agents.rewards import reward_class
-
         Options = reward_class(self.method).Options
         overrides = dict(self.reward_options)
         if "precision" in Options.defaults():
@@ -257,24 +259,6 @@ class TrainConfig:
         if not isinstance(values, dict):
             raise UserError(f"{path} does not hold a config; the run directory is corrupt")
         return cls.from_dict(values)
-
-
-#: Named presets for ``noisy-agents train --preset NAME``: overrides of the defaults.
-PRESETS: dict[str, dict[str, Any]] = {
-    # The paper's intrinsic-only Atari setting (Figure 3).
-    "paper-atari": {"steps": 10_000_000, "num_envs": 8},
-    # The paper's hard-exploration setting (intrinsic + extrinsic, 32 envs).
-    "paper-hard": {"steps": 4_000_000, "num_envs": 32, "extrinsic": True},
-    # The paper's physics world (Figure 4 of the physics section).
-    "paper-billiard": {"env": "Billiard", "steps": 200_000, "num_envs": 8},
-}
-
-
-def preset(name: str) -> dict[str, Any]:
-    """The overrides of preset ``name``; unknown names raise :class:`UserError`."""
-    if name not in PRESETS:
-        raise UserError(f"unknown preset '{name}'; known: {', '.join(PRESETS)}")
-    return json.loads(json.dumps(PRESETS[name]))
 
 
 def check_torch_threads(threads: Any) -> None:

@@ -15,6 +15,9 @@ Format (version 1)::
 
 ``methods_train`` replaces ``train``'s values key by key; its ``reward_options`` and
 ``env_options`` are merged into ``train``'s rather than replacing them.
+
+The shipped presets (``presets/*.yaml``) are also the presets of a single run,
+``noisy-agents train --preset NAME`` (:func:`preset_config`).
 """
 
 from __future__ import annotations
@@ -135,6 +138,31 @@ SweepLoader.add_implicit_resolver(
 def load_sweep(name_or_path: str) -> Sweep:
     """A shipped preset by name, or a sweep YAML file by path; raises :class:`UserError` on any
     mistake, naming the file and the key."""
+    path, document = _read_sweep(name_or_path)
+    return parse_sweep(document, source=str(path), default_name=path.stem)
+
+
+def preset_config(name: str, method: str | None = None) -> TrainConfig:
+    """What ``noisy-agents train --preset NAME`` starts from: the first run of shipped preset
+    ``name`` (its first env and seed) for ``method``, by default its first method, with the
+    values the sweep gives that method (``train`` and the method's ``methods_train``). A method
+    the preset does not list takes ``train`` alone. Raises :class:`UserError`."""
+    presets = preset_files()
+    if name not in presets:
+        raise UserError(f"no preset '{name}'; presets: {', '.join(sorted(presets))}")
+    path, document = _read_sweep(name)
+    if method is None:
+        method = document["methods"][0]
+    reward_class(method)  # an unknown method is the usual error, not one of the file's
+    # The grid narrowed to this method, its own overrides kept: the run the sweep makes of it.
+    overrides = document.get("methods_train", {})
+    own = {method: overrides[method]} if method in overrides else {}
+    document = {**document, "methods": [method], "methods_train": own}
+    return parse_sweep(document, source=str(path), default_name=name).runs[0].config
+
+
+def _read_sweep(name_or_path: str) -> tuple[Path, Any]:
+    """The file of a shipped preset or sweep file, and its YAML document."""
     presets = preset_files()
     if name_or_path in presets:
         path = presets[name_or_path]
@@ -147,7 +175,7 @@ def load_sweep(name_or_path: str) -> Sweep:
         document = yaml.load(path.read_text(), Loader=SweepLoader)  # noqa: S506 - a SafeLoader
     except yaml.YAMLError as exc:
         raise UserError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
-    return parse_sweep(document, source=str(path), default_name=path.stem)
+    return path, document
 
 
 def parse_sweep(document: Any, source: str, default_name: str) -> Sweep:

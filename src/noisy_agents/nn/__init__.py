@@ -1,18 +1,19 @@
 """Layers and statistics shared by the policy (``agent/``) and the reward modules (``rewards/``).
 
+:mod:`~noisy_agents.nn.compute`: the devices and precisions a run may ask for, and bfloat16
+autocast.
 :mod:`~noisy_agents.nn.layers`: frames as convolution input, the conv encoder, an ensemble of
 linear layers in one product, the reference codes' activation and initialisations.
 :mod:`~noisy_agents.nn.statistics`: the two running mean/std estimators, one for frames on the
 device and one for feature vectors on the CPU (their docstrings say why there are two).
 """
 
+from noisy_agents.nn.compute import DEVICES, FRAME_DTYPES, PRECISIONS, autocast
 from noisy_agents.nn.layers import (
-    FRAME_DTYPES,
     ConvEncoder,
     EnsembleLinear,
     FloatFrames,
     TFLeakyReLU,
-    autocast,
     channels_last_float,
     conv_input,
     glorot_init_,
@@ -21,7 +22,9 @@ from noisy_agents.nn.layers import (
 from noisy_agents.nn.statistics import RunningMeanStd, RunningStandardizer
 
 __all__ = [
+    "DEVICES",
     "FRAME_DTYPES",
+    "PRECISIONS",
     "ConvEncoder",
     "EnsembleLinear",
     "FloatFrames",

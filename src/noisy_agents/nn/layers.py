@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
-from contextlib import AbstractContextManager
 from typing import TypeVar
 
 import torch
@@ -37,18 +36,6 @@ def channels_last_float(images: torch.Tensor, dtype: torch.dtype) -> torch.Tenso
     instead of four (1,032 uint8 frames: 52 -> 40 ms, the same values).
     """
     return images.contiguous(memory_format=torch.channels_last).to(dtype)
-
-
-#: The dtype a network under :func:`autocast` reads its frames in, by precision (None: torch's
-#: default float dtype); frames already in it need no cast in every minibatch.
-FRAME_DTYPES: dict[str, torch.dtype | None] = {"float32": None, "bfloat16": torch.bfloat16}
-
-
-def autocast(device: torch.device, precision: str) -> AbstractContextManager:
-    """Where a network runs in ``precision``: bfloat16 autocast (convolutions and matrix
-    products in bfloat16, on AMX tiles or a GPU's tensor cores; weights, gradients and losses
-    stay float32), or nothing for float32."""
-    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=precision == "bfloat16")
 
 
 class FloatFrames:

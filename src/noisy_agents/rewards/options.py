@@ -10,8 +10,8 @@ from typing import Any
 
 from typing_extensions import override
 
-from noisy_agents.config import PRECISIONS
 from noisy_agents.errors import UserError
+from noisy_agents.nn import PRECISIONS
 
 #: How an option's type reads in an error line.
 TYPE_NAMES = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}
