@@ -5,8 +5,10 @@ to bottom.
     python examples/ppo_aep.py --env Frostbite --method aep --total-timesteps 30720
 
 Intrinsic reward only (the paper's Figure 3 setting): the agent never sees the game's score.
-The reward module comes from ``noisy_agents.rewards.make_reward``; once per rollout the loop
-calls ``compute`` (the rewards, before the module learns) and ``update`` (the module learns).
+The reward module comes from ``noisy_agents.rewards.make_reward``, inside the
+``IntrinsicRewardPipeline`` our trainer uses: before step 0 it runs the module's random-action
+warm-up (a baseline's statistics; never charged to the budget); once per rollout it scores the
+steps a ``TransitionRecorder`` kept (raw and normalised rewards) and trains the module on them.
 """
 
 from __future__ import annotations
@@ -21,9 +23,10 @@ import torch
 from torch import nn
 from torch.distributions import Categorical
 
-from noisy_agents.agent.normalization import IntrinsicRewardNormalizer
-from noisy_agents.envs import make
-from noisy_agents.rewards import EnvSpec, Transitions, make_reward
+from noisy_agents.envs import env_seeds, make
+from noisy_agents.rewards import EnvSpec, make_reward
+from noisy_agents.rewards.pipeline import IntrinsicRewardPipeline
+from noisy_agents.rewards.recorder import TransitionRecorder, concatenate
 
 
 @dataclass
@@ -95,64 +98,44 @@ def main(args: Args) -> dict[str, float]:
     rng = np.random.default_rng(args.seed)
     envs = make(args.env, num_envs=args.num_envs, seed=args.seed)
     spec = EnvSpec.of(envs)  # image shape, actions, samples per clip, sample rate
-    num_actions, sound_samples = spec.num_actions, spec.sound_samples
     module = make_reward(args.method, spec, torch.device("cpu"), args.seed)
-    normalizer = IntrinsicRewardNormalizer(args.num_envs, args.gamma)
-    phase = module.metrics().get("phase", 0.0)
-    agent = Agent(num_actions)
+    intrinsic = IntrinsicRewardPipeline(module, args.num_envs, args.gamma)
+    agent = Agent(spec.num_actions)
     optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
 
     T, E = args.num_steps, args.num_envs
     obs = torch.zeros((T, E, 4, 84, 84), dtype=torch.uint8)
-    next_obs_buffer = torch.zeros_like(obs)
-    sounds = torch.zeros((T, E, sound_samples))
-    heard = torch.zeros_like(sounds)  # the clip that arrived with obs[t]
     actions = torch.zeros((T, E), dtype=torch.long)
     logprobs, values = torch.zeros((T, E)), torch.zeros((T, E))
 
+    if intrinsic.warm_up(envs, T, rng):  # a baseline's statistics, before step 0
+        envs.reset(seed=env_seeds(args.seed, E))  # the scored episodes start afresh
     observation, _ = envs.reset()
+    recorder = TransitionRecorder()  # the steps as the reward module takes them
+    recorder.start(observation)
     next_obs = torch.from_numpy(observation["image"])
-    next_heard = torch.from_numpy(observation["sound"])
     episode_returns: list[float] = []
     start, global_step = time.time(), 0
     num_updates = args.total_timesteps // (T * E)
     for update in range(1, num_updates + 1):
-        random_policy = module.random_actions  # e.g. a baseline's warm-up
+        steps = []
         for t in range(T):
             global_step += E
-            obs[t], heard[t] = next_obs, next_heard
+            obs[t] = next_obs
             with torch.no_grad():
                 action, logprob, _, value = agent.get_action_and_value(next_obs.float())
-            if random_policy:
-                action = torch.from_numpy(rng.integers(0, num_actions, E))
             actions[t], logprobs[t], values[t] = action, logprob, value.flatten()
             observation, _, terminated, truncated, info = envs.step(action.numpy())
+            steps.append(recorder.record(action.numpy(), observation, terminated, truncated, info))
             next_obs = torch.from_numpy(observation["image"])
-            next_heard = torch.from_numpy(observation["sound"])
-            next_obs_buffer[t], sounds[t] = next_obs, next_heard
             for e in np.flatnonzero(terminated | truncated):
-                # SAME_STEP autoreset: the episode's true last observation is in final_obs.
-                next_obs_buffer[t, e] = torch.from_numpy(info["final_obs"][e]["image"])
-                sounds[t, e] = torch.from_numpy(info["final_obs"][e]["sound"])
                 episode_returns.append(float(info["final_info"]["episode"]["r"][e]))
 
-        # The intrinsic reward of the rollout, then the module learns from it.
-        batch = Transitions(
-            observations=obs.reshape(T * E, 4, 84, 84),
-            actions=actions.reshape(-1),
-            next_observations=next_obs_buffer.reshape(T * E, 4, 84, 84),
-            sounds=sounds.reshape(T * E, -1),
-            num_envs=E,
-            observation_sounds=heard.reshape(T * E, -1),
-        )
-        raw = module.compute(batch).reshape(T, E)
-        module_logs = module.update(batch)
-        rewards = normalizer(raw)
-        if module.metrics().get("phase", 0.0) != phase:  # a new reward, a new scale
-            phase = module.metrics()["phase"]
-            normalizer = IntrinsicRewardNormalizer(E, args.gamma)
-        if random_policy:
-            continue  # random actions have no log-probabilities to learn from
+        # The intrinsic rewards of the rollout (raw, and normalised), then the module learns.
+        batch = concatenate(steps)
+        raw, rewards = intrinsic.rewards(batch)
+        module_logs = intrinsic.learn(batch)
+        phase = module.metrics().get("phase", 0.0)
 
         # Non-episodic GAE: intrinsic returns run across episode ends.
         with torch.no_grad():

@@ -31,8 +31,8 @@ def test_phase_two_statistics_see_only_phase_two_rewards(tmp_path):
     config = tiny_config(tmp_path, steps=192, reward_options=TINY_AEP)
     trainer = Trainer(config, RunDirectory.create(config.run_dir, config))
     trainer.train()
-    assert trainer.reward_stage == trainer.reward.reward_stage == PREDICT
-    assert trainer.normalizer.return_stats.count == 2 * 64
+    assert trainer.rewards.reward_stage == trainer.rewards.module.reward_stage == PREDICT
+    assert trainer.rewards.normalizer.return_stats.count == 2 * 64
 
 
 # ------------------------------------------------------------------------ time limits

@@ -18,7 +18,6 @@ from rollouts import StatelessReward
 
 import noisy_agents
 from noisy_agents.agent.networks import ActorCritic
-from noisy_agents.agent.normalization import IntrinsicRewardNormalizer
 from noisy_agents.agent.ppo import PPOSettings, gae, ppo_update
 from noisy_agents.agent.trainer import Trainer
 from noisy_agents.cli import main
@@ -27,6 +26,7 @@ from noisy_agents.envs import make
 from noisy_agents.errors import UserError
 from noisy_agents.nn import FloatFrames
 from noisy_agents.rewards import REWARDS, register
+from noisy_agents.rewards.normalization import IntrinsicRewardNormalizer
 from noisy_agents.runs import RunDirectory
 
 TINY = dict(
@@ -333,9 +333,9 @@ def test_a_bfloat16_run_computes_its_reward_networks_in_bfloat16_too(tmp_path):
     config = tiny_config(tmp_path, method="rf", precision="bfloat16", reward_options=options)
     run = RunDirectory.create(config.run_dir, config)
     trainer = Trainer(config, run)
-    assert trainer.reward.options.precision == "bfloat16"
+    assert trainer.rewards.module.options.precision == "bfloat16"
     computed = []
-    trainer.reward.networks["dynamics"].out.register_forward_hook(
+    trainer.rewards.module.networks["dynamics"].out.register_forward_hook(
         lambda _, __, out: computed.append(out.dtype)
     )
     trainer.train()

@@ -203,19 +203,21 @@ def run_train(args: argparse.Namespace) -> int:
 # ----------------------------------------------------------------------------- resume
 def run_resume(args: argparse.Namespace) -> int:
     from noisy_agents.agent.trainer import Trainer
-    from noisy_agents.runs import RunDirectory
+    from noisy_agents.runs import continue_run
 
-    run = RunDirectory.open(args.run_dir)
-    config = run.config()
+    run, config, resume = continue_run(args.run_dir)
+    finished_steps = run.finished_steps()
+    if finished_steps is not None:
+        print(f"{run.path} already finished ({finished_steps} steps)")
+        return 0
     config.progress = not args.no_progress
     if args.torch_threads is not None:
         config.torch_threads = args.torch_threads
-    trainer = Trainer(config, run, resume=True)
-    if trainer.update >= config.num_updates:
-        print(f"{run.path} already finished ({trainer.global_step} steps)")
-        trainer.envs.close()
-        return 0
-    print(f"resuming {run.path} at update {trainer.update} ({trainer.global_step} steps)")
+    trainer = Trainer(config, run, resume=resume)
+    if resume:
+        print(f"resuming {run.path} at update {trainer.update} ({trainer.global_step} steps)")
+    else:
+        print(f"{run.path} stopped before its first checkpoint: starting it afresh")
     trainer.train()
     print(run_summary(run.path))
     return 0

@@ -32,7 +32,7 @@ import torch.utils.serialization
 from noisy_agents.config import TrainConfig
 from noisy_agents.errors import UserError
 
-#: The file a sweep writes into a run directory whose run trained to its last step.
+#: The file the trainer writes into a run directory whose run trained to its last step.
 DONE_MARKER = "done"
 #: Where a run that stopped on a failure (a NaN) leaves its state, beside the last good one.
 FAILURE_CHECKPOINT = "failure.pt"
@@ -226,6 +226,22 @@ class RunDirectory:
         """The per-episode log, ``episodes.csv`` (``extra_columns``: env counters)."""
         return CsvLog(self.path / "episodes.csv", (*EPISODE_COLUMNS, *extra_columns))
 
+    def mark_finished(self, global_step: int) -> None:
+        """Mark the run trained to its last step (:data:`DONE_MARKER`, with its step count)."""
+        (self.path / DONE_MARKER).write_text(json.dumps({"global_step": global_step}) + "\n")
+
+    def finished_steps(self) -> int | None:
+        """The steps of a run marked finished (0 if the marker is unreadable); ``None`` for a
+        run that is not."""
+        try:
+            text = (self.path / DONE_MARKER).read_text()
+        except FileNotFoundError:
+            return None
+        try:
+            return int(json.loads(text)["global_step"])
+        except (ValueError, KeyError, TypeError):
+            return 0
+
     @property
     def latest_checkpoint(self) -> Path:
         """``checkpoints/latest.pt``, written after every update."""
@@ -313,8 +329,39 @@ def _load(path: Path) -> dict[str, Any]:
     return state
 
 
+def continue_run(
+    path: str | Path, config: TrainConfig | None = None
+) -> tuple[RunDirectory, TrainConfig, bool]:
+    """The run at ``path``, its config, and whether it resumes from a checkpoint: the one
+    lifecycle of ``train``, ``resume`` and sweeps.
+
+    A directory without a run is created (``config`` is then required); a run that stopped
+    before its first checkpoint (a failed start) starts afresh, without its partial logs; any
+    other run resumes from its latest checkpoint, with its own config.json, which must be the
+    experiment ``config`` asks for (runtime keys aside). A finished run resumes too, to
+    nothing: see :meth:`RunDirectory.finished_steps`.
+    """
+    run = RunDirectory(path)
+    if not run.config_path.exists():
+        if config is None:
+            RunDirectory.open(path)  # raises: says what is missing
+        return RunDirectory.create(path, config), config, False
+    run = RunDirectory.open(path)
+    saved = run.config()
+    if config is not None:
+        changed = ", ".join(config.differences(saved))
+        if changed:
+            raise UserError(
+                f"{run.path} holds a run with another config (differs in: {changed}); "
+                "use another directory, or delete that run"
+            )
+    if run.failed_start() and run.finished_steps() is None:
+        return RunDirectory.create(path, saved), saved, False
+    return run, saved, True
+
+
 def is_finished(run_dir: Path) -> bool:
-    """Whether a sweep marked the run finished (its :data:`DONE_MARKER` file)."""
+    """Whether the run trained to its last step (its :data:`DONE_MARKER` file)."""
     return (run_dir / DONE_MARKER).is_file()
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -124,3 +125,12 @@ def ppo_update(
         "approx_kl": approx_kl.item(),
         "clip_fraction": sum(clip_fractions) / len(clip_fractions),
     }
+
+
+def explained_variance(predicted: torch.Tensor, target: torch.Tensor) -> float:
+    """``1 - Var(target - predicted) / Var(target)``: 1 is a perfect value head, 0 no better than
+    a constant, negative worse (CleanRL's diagnostic, on the rollout's values and returns)."""
+    variance = target.var().item()
+    if variance == 0:
+        return math.nan
+    return 1.0 - (target - predicted).var().item() / variance

@@ -1,17 +1,20 @@
-"""The training loop: collect a rollout, reward it, update the reward module, then PPO.
-
-Before step 0 the reward module gets the random-action rollouts it asks for (a baseline's
-observation statistics, ``aep-random-collection``'s clips: ``rewards.random_rollouts.warm_up``),
-never charged to ``--steps`` and never scored, so every arm makes the same PPO updates.
+"""The training loop: collect a rollout, reward it, train the reward module, then PPO.
 
 Read top to bottom, as CleanRL's ``ppo_atari.py``; every hyper-parameter is in ``TrainConfig``.
+Collecting is ``agent/collection.py``; what a checkpoint holds besides the models (RNGs, env
+replay) is ``agent/checkpoint.py``; what is done around the reward module (warm-up,
+normalisation, its restart at a reward-stage change) is the
+:class:`~noisy_agents.rewards.pipeline.IntrinsicRewardPipeline` that the SB3 callback and the
+vector wrapper use too.
+
+Before step 0 the reward module gets the random-action rollouts it asks for (a baseline's
+observation statistics, ``aep-random-collection``'s clips), never charged to ``--steps`` and
+never scored, so every arm makes the same PPO updates.
 """
 
 from __future__ import annotations
 
-import hashlib
 import math
-import random
 import time
 import warnings
 from collections import deque
@@ -26,40 +29,32 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from noisy_agents import OPENMP_CHOSEN
+from noisy_agents.agent.checkpoint import (
+    env_state,
+    restore_envs,
+    restore_rng,
+    rng_state,
+    seed_everything,
+)
+from noisy_agents.agent.collection import RolloutCollector
 from noisy_agents.agent.networks import ActorCritic
-from noisy_agents.agent.normalization import IntrinsicRewardNormalizer
-from noisy_agents.agent.ppo import PPOSettings, ValueStream, gae, ppo_update
+from noisy_agents.agent.ppo import PPOSettings, ValueStream, explained_variance, gae, ppo_update
 from noisy_agents.agent.rollout import Rollout
 from noisy_agents.allocator import keep_freed_memory
 from noisy_agents.config import TrainConfig
-from noisy_agents.envs import (
-    available_cores,
-    env_seeds,
-    make,
-    make_single_env,
-)
-from noisy_agents.envs.replay import is_record
+from noisy_agents.envs import available_cores, env_seeds, make, make_single_env
 from noisy_agents.errors import UserError
 from noisy_agents.nn import FRAME_DTYPES
 from noisy_agents.provenance import resume_record, run_provenance
-from noisy_agents.rewards import EnvSpec, Transitions, make_reward, reward_class
-from noisy_agents.rewards.random_rollouts import warm_up
+from noisy_agents.rewards import EnvSpec, make_reward, reward_class
+from noisy_agents.rewards.pipeline import IntrinsicRewardPipeline, NonFiniteError, clip_extrinsic
 from noisy_agents.runs import RunDirectory
 from noisy_agents.tracking import WandbTracker, make_tracker
 
-#: What a resume that cannot replay its envs (see ``envs/replay.py``) still continues.
-RESUMED_EPISODES = (
-    "resuming with fresh episodes ({reason}): the model, optimiser, reward module and RNGs "
-    "continue exactly, the episodes do not"
-)
 #: Episodes averaged into ``extrinsic_return_mean``.
 RETURN_WINDOW = 20
 #: Clips of a rollout that go to TensorBoard's audio tab at each periodic checkpoint.
 TB_CLIPS = 3
-
-
-class NonFiniteError(UserError):
-    """A loss or reward became NaN/inf; the run stopped after saving a checkpoint."""
 
 
 def select_device(name: str) -> torch.device:
@@ -110,7 +105,8 @@ def make_policy(config: TrainConfig, num_actions: int) -> ActorCritic:
 
 
 class Trainer:
-    """One run: builds envs, policy and reward module from a config, trains, logs, checkpoints."""
+    """One run: builds envs, policy and reward pipeline from a config, trains, logs,
+    checkpoints, and marks the run finished."""
 
     def __init__(
         self,
@@ -123,27 +119,14 @@ class Trainer:
         :func:`noisy_agents.envs.make`'s do, autoreset SAME_STEP) instead of one made from
         ``config.env``."""
         config.validate()
-        self.config = config.resolved()
+        self.config = config = config.resolved()
         self.run = run
         self._lock = run.lock()
         self.device = select_device(config.device)
         cores = config.torch_threads or available_cores()
         torch.set_num_threads(cores)
         keep_freed_memory()
-        if config.vectorization == "shards" and cores > 1 and not OPENMP_CHOSEN:
-            warnings.warn(
-                "torch was imported before noisy_agents, so its OpenMP threads spin-wait and "
-                "sharded envs run slower than sync ones; import noisy_agents first or set "
-                "OMP_WAIT_POLICY=PASSIVE GOMP_SPINCOUNT=10000",
-                stacklevel=2,
-            )
-        cpu_bfloat16 = config.precision == "bfloat16" and self.device.type == "cpu"
-        if cpu_bfloat16 and not torch.ops.mkldnn._is_mkldnn_bf16_supported():
-            warnings.warn(
-                "this CPU has no bfloat16 instructions (AVX-512 BF16 or AMX): --precision "
-                "bfloat16 is emulated here, about 10x slower than float32; use float32",
-                stacklevel=2,
-            )
+        self._warn_about_slow_settings(cores)
         seed_everything(config.seed)
 
         self.envs = (
@@ -158,20 +141,19 @@ class Trainer:
                 **config.env_options,
             )
         )
-        spec = EnvSpec.of(self.envs)
-        self.spec = spec
-        self.reward = make_reward(
-            config.method, spec, self.device, config.seed, **self.config.reward_options
+        self.spec = EnvSpec.of(self.envs)
+        module = make_reward(
+            config.method, self.spec, self.device, config.seed, **config.reward_options
         )
+        self.rewards = IntrinsicRewardPipeline(module, config.num_envs, config.gamma)
         self.streams = value_streams(config)
         #: ``random``: uniform actions throughout, and no PPO update.
-        self.acts_randomly = not self.reward.trains_policy
-        self.policy = make_policy(config, spec.num_actions).to(self.device)
+        self.acts_randomly = not module.trains_policy
+        self.policy = make_policy(config, self.spec.num_actions).to(self.device)
         # fused: one kernel per tensor instead of several; the same update rule.
         self.optimizer = torch.optim.Adam(
             self.policy.parameters(), lr=config.learning_rate, eps=1e-5, fused=True
         )
-        self.normalizer = IntrinsicRewardNormalizer(config.num_envs, config.gamma)
         self.ppo = PPOSettings(
             clip_coef=config.clip_coef,
             ent_coef=config.ent_coef,
@@ -183,20 +165,21 @@ class Trainer:
         # On the CPU whatever the device: its state then resumes on any machine.
         self.generator = torch.Generator().manual_seed(config.seed)
         self.action_rng = np.random.default_rng(config.seed)
+        extrinsic = next((s for s in self.streams if s.head == "ext"), None)
+        self.collector = RolloutCollector(
+            self.envs, self.device, self.action_rng, extrinsic.gamma if extrinsic else None
+        )
 
         self.update = 0
         self.global_step = 0
         #: Random-action steps of the reward module's warm-up, before step 0 (not in global_step).
         self.warmup_steps = 0
         self.recent_returns: deque[float] = deque(maxlen=RETURN_WINDOW)
-        #: The observation the envs stand at: (images, sounds), one row per env.
-        self.next_observation: tuple[torch.Tensor, torch.Tensor]
         if resume:
             exact_reason = self._restore(run.load_checkpoint())
             run.record_resume(resume_record(self.update, self.global_step, exact_reason))
         else:
-            self._observe(self.envs.reset()[0])
-        self.reward_stage = self.reward.reward_stage
+            self.collector.start(self.envs.reset()[0])
         self.metrics_log = run.metrics_log()
         self.episodes_log = run.episodes_log()
         self.metrics_log.create()
@@ -212,7 +195,8 @@ class Trainer:
 
     # ----------------------------------------------------------------------------- the loop
     def train(self) -> Path:
-        """Train until ``config.steps`` agent steps; returns the run directory."""
+        """Train until ``config.steps`` agent steps, then mark the run finished; returns the
+        run directory."""
         config = self.config
         T, E = config.rollout_steps, config.num_envs
         rollout = Rollout.empty(
@@ -223,14 +207,6 @@ class Trainer:
             tuple(s.head for s in self.streams),
             self.device,
         )
-        # Images reach a GPU from pinned memory without blocking; the action's copy back (which
-        # the envs need) is the step's one synchronisation, after which the buffer is free again.
-        staging = torch.empty(
-            (E, *self.spec.observation_shape),
-            dtype=torch.uint8,
-            pin_memory=self.device.type == "cuda",
-        )
-
         progress = tqdm(
             total=config.steps,
             initial=self.global_step,
@@ -244,7 +220,6 @@ class Trainer:
             self.tracker = make_tracker(
                 config.track, self.run.path, config.to_dict(), self.run.provenance() or {}
             )
-            next_image, next_sound = self.next_observation
             # Steps/s covers whole iterations (rollout, rewards, update, logging, checkpoint), so
             # that it compares with other trainers' wall-clock rates; not the warm-up.
             last_tick = time.perf_counter()
@@ -254,64 +229,31 @@ class Trainer:
                     self.optimizer.param_groups[0]["lr"] = fraction * config.learning_rate
 
                 # 1. Collect a rollout.
-                for t in range(T):
-                    rollout.observations[t] = next_image
-                    rollout.observation_sounds[t] = next_sound
-                    with torch.inference_mode():
-                        if self.acts_randomly:
-                            action = torch.from_numpy(
-                                self.action_rng.integers(0, self.spec.num_actions, E)
-                            )
-                        else:
-                            images = self._on_device(next_image, staging)
-                            action, log_prob, _, value = self.policy.act(images)
-                            rollout.log_probs[t] = log_prob
-                            for head, head_values in rollout.values.items():
-                                head_values[t] = value[head]
-                            action = action.cpu()
-                    rollout.actions[t] = action
-                    obs, reward, terminated, truncated, info = self.envs.step(action.numpy())
-                    next_image = torch.from_numpy(obs["image"])
-                    next_sound = torch.from_numpy(obs["sound"])
-                    ended = np.logical_or(terminated, truncated)
-                    rollout.next_observations[t] = next_image
-                    rollout.sounds[t] = next_sound
-                    rollout.extrinsic_rewards[t] = torch.from_numpy(
-                        np.asarray(reward, dtype=np.float32)
-                    )
-                    rollout.dones[t] = torch.from_numpy(ended)
-                    rollout.bootstraps[t] = 0.0
-                    self.global_step += E
-                    if ended.any():
-                        self._end_episodes(t, ended, terminated, truncated, info, rollout)
-                self.next_observation = (next_image, next_sound)
-
-                # 2. Intrinsic reward of the rollout, then the reward module learns from it.
-                batch = rollout.transitions()
-                intrinsic_raw = self.reward.compute(batch).reshape(T, E)
-                self._check_finite("intrinsic reward", intrinsic_raw)
-                reward_metrics = self.reward.update(batch)
-                self._check_finite(
-                    "reward-module loss", torch.tensor(list(reward_metrics.values()))
+                episodes = self.collector.collect(
+                    rollout, None if self.acts_randomly else self.policy
                 )
-                module_metrics = self.reward.metrics()
+                start_step = self.global_step
+                self.global_step += T * E
+                for episode in episodes:
+                    self._log_episode(start_step + (episode.pop("t") + 1) * E, episode)
 
-                # 3. PPO on the rollout (the random-policy reference learns nothing).
+                # 2. Intrinsic rewards of the rollout, then the reward module learns from it.
+                batch = rollout.transitions()
+                intrinsic_raw, intrinsic = self.rewards.rewards(batch)
+                reward_losses = self.rewards.learn(batch)
+                module_metrics = self.rewards.module.metrics()
+
+                # 3. Advantages and PPO (the random-policy reference learns nothing).
                 losses: dict[str, float] = {}
                 if not self.acts_randomly:
-                    losses = self._ppo(rollout, batch, next_image, intrinsic_raw)
-                if self.reward.reward_stage != self.reward_stage:
-                    # From the next rollout on the reward is another one (say AEP's phase 2) with
-                    # another scale: its statistics start afresh, fed by its own rewards only
-                    # (this rollout's old-kind rewards went through the old statistics above).
-                    self.reward_stage = self.reward.reward_stage
-                    self.normalizer = IntrinsicRewardNormalizer(E, config.gamma)
+                    losses = self._ppo(rollout, intrinsic)
                 self.update += 1
 
+                # 4. Log and checkpoint.
                 now = time.perf_counter()
                 steps_per_second = T * E / (now - last_tick)
                 last_tick = now
-                self._log(steps_per_second, intrinsic_raw, losses, reward_metrics, module_metrics)
+                self._log(steps_per_second, intrinsic_raw, losses, reward_losses, module_metrics)
                 periodic = (
                     self.update % config.checkpoint_every == 0 or self.update == config.num_updates
                 )
@@ -319,13 +261,14 @@ class Trainer:
                     self._state(), self.update, periodic, config.keep_checkpoints
                 )
                 if periodic:
-                    self.reward.save_artifacts(self.run.events)
+                    self.rewards.module.save_artifacts(self.run.events)
                     if config.tb_audio:
                         self._log_audio(rollout.sounds, intrinsic_raw)
                 progress.update(T * E)
                 progress.set_postfix(
                     self._progress_fields(steps_per_second, module_metrics), refresh=False
                 )
+            self.run.mark_finished(self.global_step)
         except (NonFiniteError, FloatingPointError) as exc:
             # The reward module or PPO may have stepped on the bad values: latest.pt keeps the
             # last good state, and the bad one goes beside it for debugging.
@@ -348,67 +291,29 @@ class Trainer:
         """The reward module's random-action rollouts, before step 0; then the scored episodes
         start afresh, from the env seeds an arm without a warm-up starts from. Writes the run's
         provenance, which records the warm-up's length."""
-        self.warmup_steps = warm_up(
-            self.reward, self.envs, self.config.rollout_steps, self.action_rng
-        )
+        config = self.config
+        self.warmup_steps = self.rewards.warm_up(self.envs, config.rollout_steps, self.action_rng)
         if self.warmup_steps:
-            self.envs.reset(seed=env_seeds(self.config.seed, self.config.num_envs))
-            self._observe(self.envs.reset()[0])
-        if self.reward.random_actions:
-            raise UserError(f"method '{self.config.method}' still asks for random actions")
-        self.run.write_provenance(run_provenance(self.config, self.device, self.warmup_steps))
+            self.envs.reset(seed=env_seeds(config.seed, config.num_envs))
+            self.collector.start(self.envs.reset()[0])
+        if self.rewards.module.random_actions:
+            raise UserError(f"method '{config.method}' still asks for random actions")
+        self.run.write_provenance(run_provenance(config, self.device, self.warmup_steps))
 
-    def _end_episodes(self, t, ended, terminated, truncated, info, rollout: Rollout) -> None:
-        """Log finished episodes; put the true final observation in place of the reset one."""
-        final_obs = info["final_obs"]
-        final_info = info["final_info"]
-        for env_index in np.flatnonzero(ended):
-            last = final_obs[env_index]
-            rollout.next_observations[t, env_index] = torch.from_numpy(last["image"])
-            rollout.sounds[t, env_index] = torch.from_numpy(last["sound"])
-            episode_return = float(final_info["episode"]["r"][env_index])
-            row = {
-                "global_step": self.global_step,
-                "env_index": int(env_index),
-                "extrinsic_return": episode_return,
-                "length": int(final_info["episode"]["l"][env_index]),
-            }
-            # An env's own per-episode counts (Billiard's collisions), from EpisodeCounters.
-            counters = final_info.get("episode_counters", {})
-            for name, values in counters.items():
-                if not name.startswith("_") and counters[f"_{name}"][env_index]:
-                    row[name] = values[env_index].item()
-            self.episodes_log.append(row)
-            self.recent_returns.append(episode_return)
-            extrinsic = next((s for s in self.streams if s.head == "ext"), None)
-            if truncated[env_index] and not terminated[env_index] and extrinsic is not None:
-                # A time limit is not a real end: bootstrap the extrinsic return from it. A game
-                # that ended on the time limit's last step did end: nothing follows it.
-                with torch.no_grad():
-                    image = torch.from_numpy(last["image"])[None].to(self.device)
-                    rollout.bootstraps[t, env_index] = (
-                        extrinsic.gamma * self.policy.values(image)["ext"].item()
-                    )
-
-    def _ppo(
-        self,
-        rollout: Rollout,
-        batch: Transitions,
-        next_image: torch.Tensor,
-        intrinsic_raw: torch.Tensor,
-    ) -> dict[str, float]:
+    def _ppo(self, rollout: Rollout, intrinsic: torch.Tensor) -> dict[str, float]:
+        """GAE per value stream, their weighted advantages, and the PPO update."""
         T, E = rollout.actions.shape
         values = {head: head_values.cpu() for head, head_values in rollout.values.items()}
+        next_image, _ = self.collector.observation
         with torch.no_grad():
             next_values = {
                 k: v.cpu() for k, v in self.policy.values(next_image.to(self.device)).items()
             }
         rewards = {}
-        if "ext" in values:
-            # Extrinsic rewards are clipped to [-1, 1] as Mnih et al. (bootstraps are values).
-            rewards["ext"] = rollout.extrinsic_rewards.clamp(-1.0, 1.0) + rollout.bootstraps
+        if "ext" in values:  # bootstraps are values, not rewards: not clipped
+            rewards["ext"] = clip_extrinsic(rollout.extrinsic_rewards) + rollout.bootstraps
         if "int" in values:
-            rewards["int"] = self.normalizer(intrinsic_raw)
+            rewards["int"] = intrinsic
         advantages = torch.zeros((T, E))
         returns = {}
         fit: dict[str, float] = {}
@@ -425,7 +330,7 @@ class Trainer:
             advantages += stream.advantage_coef * adv
             returns[stream.head] = ret.reshape(-1).to(self.device)
             fit[f"explained_variance_{stream.head}"] = explained_variance(values[stream.head], ret)
-        frames = batch.frames(self.device, FRAME_DTYPES[self.config.precision])
+        frames = rollout.transitions().frames(self.device, FRAME_DTYPES[self.config.precision])
         losses = ppo_update(
             self.policy,
             self.optimizer,
@@ -440,21 +345,9 @@ class Trainer:
         )
         return {**losses, **fit}
 
-    def _observe(self, observation: dict[str, np.ndarray]) -> None:
-        self.next_observation = (
-            torch.from_numpy(observation["image"]),
-            torch.from_numpy(observation["sound"]),
-        )
-
-    def _on_device(self, images: torch.Tensor, staging: torch.Tensor) -> torch.Tensor:
-        """``images`` on the policy's device; through pinned ``staging`` to a GPU."""
-        if self.device.type == "cpu":
-            return images
-        return staging.copy_(images).to(self.device, non_blocking=True)
-
-    def _check_finite(self, what: str, tensor: torch.Tensor) -> None:
-        if not torch.isfinite(tensor).all():
-            raise NonFiniteError(f"non-finite {what} from method '{self.config.method}'")
+    def _log_episode(self, global_step: int, episode: dict[str, Any]) -> None:
+        self.episodes_log.append({"global_step": global_step, **episode})
+        self.recent_returns.append(episode["extrinsic_return"])
 
     def _log(
         self,
@@ -513,6 +406,23 @@ class Trainer:
         fields["return"] = f"{np.mean(returns):.1f}" if returns else "-"
         return fields
 
+    def _warn_about_slow_settings(self, cores: int) -> None:
+        config = self.config
+        if config.vectorization == "shards" and cores > 1 and not OPENMP_CHOSEN:
+            warnings.warn(
+                "torch was imported before noisy_agents, so its OpenMP threads spin-wait and "
+                "sharded envs run slower than sync ones; import noisy_agents first or set "
+                "OMP_WAIT_POLICY=PASSIVE GOMP_SPINCOUNT=10000",
+                stacklevel=3,
+            )
+        cpu_bfloat16 = config.precision == "bfloat16" and self.device.type == "cpu"
+        if cpu_bfloat16 and not torch.ops.mkldnn._is_mkldnn_bf16_supported():
+            warnings.warn(
+                "this CPU has no bfloat16 instructions (AVX-512 BF16 or AMX): --precision "
+                "bfloat16 is emulated here, about 10x slower than float32; use float32",
+                stacklevel=3,
+            )
+
     # ------------------------------------------------------------------- checkpoints
     def _state(self) -> dict[str, Any]:
         return {
@@ -522,19 +432,11 @@ class Trainer:
             "warmup_steps": self.warmup_steps,
             "policy": self.policy.state_dict(),
             "optimizer": self.optimizer.state_dict(),
-            "reward": self.reward.state_dict(),
-            "normalizer": self.normalizer.state_dict(),
+            "reward": self.rewards.module.state_dict(),
+            "normalizer": self.rewards.normalizer.state_dict(),
             "recent_returns": list(self.recent_returns),
-            "envs": self._env_state(),
-            "rng": {
-                "torch": torch.get_rng_state(),
-                # Action sampling on a GPU draws from the CUDA generators.
-                "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
-                "generator": self.generator.get_state(),
-                "numpy": numpy_global_state(),
-                "python": random.getstate(),
-                "actions": self.action_rng.bit_generator.state,
-            },
+            "envs": env_state(self.envs, self.collector.observation),
+            "rng": rng_state(self.generator, self.action_rng),
         }
 
     def _restore(self, state: dict[str, Any]) -> str | None:
@@ -552,94 +454,17 @@ class Trainer:
         try:
             self.policy.load_state_dict(state["policy"])
             self.optimizer.load_state_dict(state["optimizer"])
-            self.reward.load_state_dict(state["reward"])
+            self.rewards.load_state_dict(
+                {"module": state["reward"], "normalizer": state["normalizer"]}
+            )
         except (RuntimeError, KeyError, ValueError) as exc:
             raise UserError(f"the checkpoint does not fit this run's models ({exc})") from None
-        self.normalizer.load_state_dict(state["normalizer"])
         self.update, self.global_step = int(state["update"]), int(state["global_step"])
         self.warmup_steps = int(state.get("warmup_steps", 0))
         self.recent_returns.extend(state["recent_returns"])
-        rng = state["rng"]
-        torch.set_rng_state(rng["torch"])
-        # A GPU run resumed on a CPU-only machine has no use for them (and the reverse has none).
-        if torch.cuda.is_available():
-            for index, cuda_state in enumerate(rng.get("cuda", [])[: torch.cuda.device_count()]):
-                torch.cuda.set_rng_state(cuda_state, index)
-        self.generator.set_state(rng["generator"])
-        name, keys, position, has_gauss, cached = rng["numpy"]
-        np.random.set_state((name, np.array(keys, dtype=np.uint32), position, has_gauss, cached))
-        random.setstate(rng["python"])
-        self.action_rng.bit_generator.state = rng["actions"]
-        return self._restore_envs(state.get("envs"))
-
-    def _env_state(self) -> dict[str, list[Any]]:
-        """What an exact resume needs of the envs: each one's replay record, and a digest of the
-        observation it stands at, by which the resume checks the replay."""
-        try:
-            records = list(self.envs.get_attr("replay_record"))
-        except AttributeError:  # envs given to the trainer, without ReplayableEpisodes
-            records = [None] * self.config.num_envs
-        return {"records": records, "digests": observation_digests(*self.next_observation)}
-
-    def _restore_envs(self, saved: dict[str, list[Any]] | None) -> str | None:
-        """Replay the envs to where they stood at the checkpoint; where that is not possible,
-        start fresh episodes (seeded by the update) and say why (returned; ``None``: replayed)."""
-        malformed = "the checkpoint's env records are malformed"
-        known = saved if isinstance(saved, dict) else {}
-        records, digests = known.get("records"), known.get("digests")
-        if saved is None:
-            reason = "the checkpoint predates replay records"
-        elif not (
-            isinstance(records, list)
-            and isinstance(digests, list)
-            and len(records) == len(digests) == self.config.num_envs
-        ):
-            reason = malformed
-        elif None in records:
-            reason = self.envs.metadata.get("not_replayable", "these envs keep no replay record")
-        elif not all(is_record(record, self.spec.num_actions) for record in records):
-            reason = malformed
-        else:
-            self.envs.set_attr("replay_record", records)
-            self._observe(self.envs.reset()[0])
-            replayed = observation_digests(*self.next_observation)
-            differ = [i for i, digest in enumerate(digests) if digest != replayed[i]]
-            if not differ:
-                return None
-            reason = f"env(s) {', '.join(map(str, differ))} replayed to other observations"
-        warnings.warn(RESUMED_EPISODES.format(reason=reason), stacklevel=3)
-        seeds = env_seeds(self.config.seed, self.config.num_envs, self.update)
-        self._observe(self.envs.reset(seed=seeds)[0])
+        restore_rng(state["rng"], self.generator, self.action_rng)
+        observation, reason = restore_envs(
+            self.envs, state.get("envs"), self.config.seed, self.update
+        )
+        self.collector.start(observation)
         return reason
-
-
-def explained_variance(predicted: torch.Tensor, target: torch.Tensor) -> float:
-    """``1 - Var(target - predicted) / Var(target)``: 1 is a perfect value head, 0 no better than
-    a constant, negative worse (CleanRL's diagnostic, on the rollout's values and returns)."""
-    variance = target.var().item()
-    if variance == 0:
-        return math.nan
-    return 1.0 - (target - predicted).var().item() / variance
-
-
-def observation_digests(images: torch.Tensor, sounds: torch.Tensor) -> list[str]:
-    """A short hash of each env's observation (image and sound bytes)."""
-    return [
-        hashlib.blake2b(
-            image.numpy().tobytes() + sound.numpy().tobytes(), digest_size=16
-        ).hexdigest()
-        for image, sound in zip(images, sounds, strict=True)
-    ]
-
-
-def numpy_global_state() -> list[Any]:
-    """NumPy's legacy global RNG state as plain Python values (checkpoints hold no arrays)."""
-    name, keys, position, has_gauss, cached = np.random.get_state()
-    return [name, keys.tolist(), int(position), int(has_gauss), float(cached)]
-
-
-def seed_everything(seed: int) -> None:
-    """Seed Python's, numpy's and torch's global generators (all devices)."""
-    random.seed(seed)
-    np.random.seed(seed)
-    torch.manual_seed(seed)

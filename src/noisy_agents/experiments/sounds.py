@@ -44,6 +44,7 @@ from noisy_agents.envs import make  # noqa: E402
 from noisy_agents.errors import UserError  # noqa: E402
 from noisy_agents.gallery import draw_gallery  # noqa: E402
 from noisy_agents.rewards.aep import OnlineSoundClusters, event_classes  # noqa: E402
+from noisy_agents.rewards.recorder import TransitionRecorder  # noqa: E402
 
 #: The texture features' level gate (``SoundTextures.gate_db``): quieter clips count as silence.
 GATE_DB = -45.0
@@ -176,6 +177,8 @@ def record_vector_env(
     generator = torch.Generator().manual_seed(seed)
     length = steps // num_envs
     obs, info = envs.reset()
+    recorder = TransitionRecorder()
+    recorder.start(obs)
     sample_rate = int(envs.metadata["sound_sample_rate"])
     n_samples = obs["sound"].shape[1]
     clips = np.zeros((length, num_envs, n_samples), dtype=np.float32)
@@ -193,11 +196,9 @@ def record_vector_env(
                 action, _, _, _ = policy.act(torch.from_numpy(obs["image"]), generator=generator)
             action = action.numpy()
         obs, reward, terminated, truncated, info = envs.step(action)
+        step = recorder.record(action, obs, terminated, truncated, info)
+        clips[t], frames[t] = step.sounds.numpy(), step.next_observations[:, -1].numpy()
         ended = terminated | truncated
-        clips[t], frames[t] = obs["sound"], obs["image"][:, -1]
-        for e in np.flatnonzero(ended):  # SAME_STEP autoreset: the episode's last observation
-            clips[t, e] = info["final_obs"][e]["sound"]
-            frames[t, e] = info["final_obs"][e]["image"][-1]
         actions[t], rewards[t], episode_ends[t] = action, reward, ended
         if "lives" in info:
             now = np.asarray(info["lives"])

@@ -29,7 +29,7 @@ import ray
 from noisy_agents.config import TrainConfig
 from noisy_agents.errors import UserError
 from noisy_agents.experiments.spec import RunSpec, Sweep
-from noisy_agents.runs import DONE_MARKER, RunDirectory
+from noisy_agents.runs import RunDirectory, continue_run
 
 ERROR_FILE = "error.txt"
 #: One JSON line per attempt of a run: where and when it started, how it ended.
@@ -98,28 +98,14 @@ def train_run(name: str, config: TrainConfig, run_dir: Path) -> RunResult:
     trainer: Trainer | None = None
     attempt = 0
     try:
-        if (run_dir / "config.json").exists():
-            run = RunDirectory.open(run_dir)
-            config = _saved_config(run, config)
-            if (run_dir / DONE_MARKER).exists():
-                steps = _marked_steps(run_dir)
-                return RunResult(name, "skipped", steps, time.perf_counter() - start)
-            has_checkpoint = not run.failed_start()
-            if not has_checkpoint:
-                # It stopped before its first checkpoint: start over, without its partial logs.
-                for log in (run.metrics_log(), run.episodes_log()):
-                    if log.path.exists():
-                        log.keep_rows(lambda row: False)
-            trainer = Trainer(config, run, resume=has_checkpoint)
-            if trainer.update >= config.num_updates:
-                trainer.envs.close()
-                _mark_done(run_dir, trainer.global_step)
-                return RunResult(name, "skipped", trainer.global_step, time.perf_counter() - start)
-        else:
-            trainer = Trainer(config, RunDirectory.create(run_dir, config))
+        run, config, resume = continue_run(run_dir, config)
+        finished_steps = run.finished_steps()
+        if finished_steps is not None:
+            return RunResult(name, "skipped", finished_steps, time.perf_counter() - start)
+        config.progress = False
+        trainer = Trainer(config, run, resume=resume)
         attempt = _begin_attempt(run_dir, trainer.update)
         trainer.train()
-        _mark_done(run_dir, trainer.global_step)
         _end_attempt(run_dir, attempt, "done")
         (run_dir / ERROR_FILE).unlink(missing_ok=True)
         return RunResult(name, "done", trainer.global_step, time.perf_counter() - start)
@@ -184,30 +170,6 @@ def _append_attempt(run_dir: Path, entry: dict) -> None:
         log.write(json.dumps(entry) + "\n")
 
 
-def _saved_config(run: RunDirectory, config: TrainConfig) -> TrainConfig:
-    """The run's own config.json, after checking that it is the run the sweep asks for."""
-    saved = run.config()
-    changed = ", ".join(config.differences(saved))
-    if changed:
-        raise UserError(
-            f"{run.path} holds a run with another config (differs in: {changed}); "
-            "sweep into another --out directory, or delete that run"
-        )
-    saved.progress = False
-    return saved
-
-
-def _mark_done(run_dir: Path, global_step: int) -> None:
-    (run_dir / DONE_MARKER).write_text(json.dumps({"global_step": global_step}) + "\n")
-
-
-def _marked_steps(run_dir: Path) -> int:
-    try:
-        return int(json.loads((run_dir / DONE_MARKER).read_text())["global_step"])
-    except (ValueError, KeyError, TypeError):
-        return 0
-
-
 def run_sweep(
     sweep: Sweep,
     out_dir: Path,
@@ -244,8 +206,9 @@ def run_sweep(
     todo: list[RunSpec] = []
     for spec in sweep.runs:
         run_dir = out_dir / spec.name
-        if (run_dir / DONE_MARKER).exists():
-            results[spec.name] = RunResult(spec.name, "skipped", _marked_steps(run_dir), 0.0)
+        finished_steps = RunDirectory(run_dir).finished_steps()
+        if finished_steps is not None:
+            results[spec.name] = RunResult(spec.name, "skipped", finished_steps, 0.0)
         else:
             todo.append(spec)
     # Seed by seed: a sweep stopped part-way has every arm at the same number of seeds.

@@ -11,21 +11,18 @@ model.learn(30_720, callback=IntrinsicRewardCallback("aep"))
 ```
 
 The policy sees the image only, as in our trainer (the paper's agents act on what they see and
-learn from what they hear): :class:`HearingVecEnv` observes ``image`` and passes each step's clip
-in ``info["sound"]``. At each rollout's end :class:`IntrinsicRewardCallback` scores the buffer
-with the module (``compute``), trains the module on it (``update``), normalises the rewards as
-our trainer does (running std of the per-env discounted intrinsic return), writes them into the
-buffer's rewards (replacing them, or added with ``int_coef`` to the extrinsic ones) and
+learn from what they hear): :class:`HearingVecEnv` observes ``image``, passes each step's clip
+in ``info["sound"]``, and records the steps as the reward modules take them. At each rollout's
+end :class:`IntrinsicRewardCallback` scores and normalises the rollout and trains the module on
+it, through the same :class:`~noisy_agents.rewards.pipeline.IntrinsicRewardPipeline` as our
+trainer (warm-up before SB3's first step, never in ``num_timesteps``; the same raw and
+normalised rewards: ``tests/test_pipeline.py``), writes them into the buffer's rewards and
 recomputes SB3's returns and advantages.
 
-The random-action rollouts a module asks for (a baseline's warm-up, ``aep-random-collection``'s
-phase 1) run when training starts, before SB3's first step, as in our trainer
-(:func:`~noisy_agents.rewards.random_rollouts.warm_up`): they are not in ``num_timesteps``, are
-never scored, and SB3 makes the same updates with any method.
-
-Differences from our trainer, by SB3's design: one value head, so intrinsic + extrinsic rewards
-are summed into one episodic stream (ours: two heads, intrinsic non-episodic); intrinsic-only
-returns are made non-episodic by ignoring episode starts when the advantages are recomputed.
+The one difference from our trainer, by SB3's design: one value head, so the intrinsic reward
+replaces the extrinsic one (``intrinsic_only``, returns made non-episodic by ignoring episode
+starts) or is added to the (clipped) extrinsic reward in one episodic stream (ours: two heads,
+the intrinsic one non-episodic).
 """
 
 from __future__ import annotations
@@ -40,34 +37,61 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
 from typing_extensions import override
 
-from noisy_agents.agent.normalization import IntrinsicRewardNormalizer
 from noisy_agents.envs import make
 from noisy_agents.rewards import EnvSpec, IntrinsicReward, Transitions, make_reward
-from noisy_agents.rewards.random_rollouts import warm_up
+from noisy_agents.rewards.pipeline import IntrinsicRewardPipeline, clip_extrinsic
+from noisy_agents.rewards.recorder import TransitionRecorder, concatenate
 
 
 class HearingVecEnv(VecEnv):
     """An SB3 ``VecEnv`` over :func:`noisy_agents.envs.make`: observations are the ``image``
     stacks ``(4, 84, 84)``; ``info["sound"]`` is the clip the step produced (the episode's
     last one when it ended); ``info["terminal_observation"]``, ``info["TimeLimit.truncated"]``
-    and ``info["episode"]`` as SB3's own VecEnvs give them."""
+    and ``info["episode"]`` as SB3's own VecEnvs give them. Between :meth:`start_recording`
+    and :meth:`recorded` it keeps the steps as reward modules take them (image and sound).
 
-    def __init__(self, env: str, num_envs: int = 8, seed: int = 0, **options: Any) -> None:
+    ``clip_reward``: the rewards it returns are clipped to [-1, 1] as our trainer's extrinsic
+    stream (and SB3's ``AtariWrapper``) clips them, before SB3 adds its time-limit bootstraps;
+    ``info["episode"]`` keeps the game's own returns.
+    """
+
+    def __init__(
+        self,
+        env: str,
+        num_envs: int = 8,
+        seed: int = 0,
+        clip_reward: bool = True,
+        **options: Any,
+    ) -> None:
         self.envs = make(env, num_envs=num_envs, seed=seed, **options)
+        self.clip_reward = clip_reward
         super().__init__(
             num_envs, self.envs.single_observation_space["image"], self.envs.single_action_space
         )
         self._actions: np.ndarray | None = None
+        self._recorder = TransitionRecorder()
+        self._recorded: list[Transitions] | None = None
 
     def spec(self) -> EnvSpec:
         """What a reward module needs to know about these envs."""
         return EnvSpec.of(self.envs)
+
+    def start_recording(self) -> None:
+        """Keep the steps from now on (dropping any kept before)."""
+        self._recorded = []
+
+    def recorded(self) -> Transitions:
+        """The steps since :meth:`start_recording`, time-major."""
+        if not self._recorded:
+            raise RuntimeError("no step was recorded: call start_recording() and step first")
+        return concatenate(self._recorded)
 
     @override
     def reset(self) -> np.ndarray:
         seeds = [s for s in self._seeds if s is not None]
         obs, _ = self.envs.reset(seed=seeds or None)
         self._reset_seeds()
+        self._recorder.start(obs)
         return obs["image"]
 
     @override
@@ -77,6 +101,9 @@ class HearingVecEnv(VecEnv):
     @override
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
         obs, reward, terminated, truncated, info = self.envs.step(self._actions)
+        step = self._recorder.record(self._actions, obs, terminated, truncated, info)
+        if self._recorded is not None:
+            self._recorded.append(step)
         ended = terminated | truncated
         infos: list[dict[str, Any]] = [{"sound": obs["sound"][e]} for e in range(self.num_envs)]
         for e in np.flatnonzero(ended):
@@ -92,7 +119,8 @@ class HearingVecEnv(VecEnv):
                     "t": float(episode["t"][e]),
                 },
             )
-        return obs["image"], np.asarray(reward, dtype=np.float32), ended, infos
+        reward = np.asarray(reward, dtype=np.float32)
+        return obs["image"], clip_extrinsic(reward) if self.clip_reward else reward, ended, infos
 
     @override
     def close(self) -> None:
@@ -149,82 +177,60 @@ class IntrinsicRewardCallback(BaseCallback):
         self.int_coef = int_coef
         self.seed = seed
         self.reward_options = dict(reward_options or {})
-        self.module: IntrinsicReward | None = None
-        self.normalizer: IntrinsicRewardNormalizer | None = None
+        self.rewards: IntrinsicRewardPipeline | None = None
         self._pending_state: dict[str, Any] | None = None
+
+    @property
+    def module(self) -> IntrinsicReward:
+        """The method's reward module (built when training starts)."""
+        if self.rewards is None:
+            raise RuntimeError("the module is built when training starts")
+        return self.rewards.module
 
     # ------------------------------------------------------------------- SB3's hooks
     def _init_callback(self) -> None:
         env = self.training_env
         if not isinstance(env.unwrapped, HearingVecEnv):
             raise TypeError(
-                "IntrinsicRewardCallback needs a HearingVecEnv (it reads info['sound'])"
+                "IntrinsicRewardCallback needs a HearingVecEnv (it records image and sound)"
             )
-        spec = env.unwrapped.spec()
-        self.module = make_reward(
-            self.method, spec, self.model.device, self.seed, **self.reward_options
+        self._hearing = env.unwrapped
+        module = make_reward(
+            self.method, self._hearing.spec(), self.model.device, self.seed, **self.reward_options
         )
-        if not self.module.trains_policy:
+        if not module.trains_policy:
             raise ValueError(
                 f"'{self.method}' is the random-policy reference, not a reward: compare with "
                 "noisy-agents train --method random"
             )
-        self.normalizer = IntrinsicRewardNormalizer(env.num_envs, self.model.gamma)
+        self.rewards = IntrinsicRewardPipeline(module, env.num_envs, self.model.gamma)
         if self._pending_state is not None:
-            self._load_state(self._pending_state)
+            self.rewards.load_state_dict(self._pending_state)
             self._pending_state = None
-        self._heard = np.zeros((env.num_envs, spec.sound_samples), dtype=np.float32)
-        self._steps: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-        self._stage = self.module.reward_stage
 
     def _on_training_start(self) -> None:
-        hearing = self.training_env.unwrapped
         rng = np.random.default_rng(self.seed)
-        if warm_up(self.module, hearing.envs, self.model.n_steps, rng):
+        if self.rewards.warm_up(self._hearing.envs, self.model.n_steps, rng):
             # The scored episodes start afresh after the warm-up, as in our trainer.
             self.model._last_obs = self.training_env.reset()
             self.model._last_episode_starts = np.ones(self.training_env.num_envs, dtype=bool)
 
     def _on_rollout_start(self) -> None:
-        self._steps = []
+        self._hearing.start_recording()
 
     def _on_step(self) -> bool:
-        new_obs, dones, infos = self.locals["new_obs"], self.locals["dones"], self.locals["infos"]
-        next_images = np.array(new_obs, copy=True)
-        sounds = np.stack([info["sound"] for info in infos])
-        for e in np.flatnonzero(dones):
-            next_images[e] = infos[e]["terminal_observation"]
-        self._steps.append((next_images, sounds, self._heard.copy()))
-        # The next observation arrived with this step's clip, or with silence after a reset.
-        self._heard = np.where(np.asarray(dones)[:, None], 0.0, sounds).astype(np.float32)
         return True
 
     def _on_rollout_end(self) -> None:
         buffer = self.model.rollout_buffer
-        steps, num_envs = buffer.buffer_size, buffer.n_envs
-        next_images, sounds, heard = (np.stack(parts) for parts in zip(*self._steps, strict=True))
-        flat = steps * num_envs
-        batch = Transitions(
-            observations=torch.from_numpy(buffer.observations.reshape(flat, *buffer.obs_shape)),
-            actions=torch.from_numpy(buffer.actions.reshape(flat)).long(),
-            next_observations=torch.from_numpy(next_images.reshape(flat, *buffer.obs_shape)),
-            sounds=torch.from_numpy(sounds.reshape(flat, -1)),
-            num_envs=num_envs,
-            observation_sounds=torch.from_numpy(heard.reshape(flat, -1)),
-        )
-        raw = self.module.compute(batch).reshape(steps, num_envs)
-        if not torch.isfinite(raw).all():
-            raise FloatingPointError(f"non-finite intrinsic reward from method '{self.method}'")
-        losses = self.module.update(batch)
-        intrinsic = self.normalizer(raw).numpy()
-        if self.module.reward_stage != self._stage:  # another reward: its own statistics
-            self._stage = self.module.reward_stage
-            self.normalizer = IntrinsicRewardNormalizer(num_envs, self.model.gamma)
-
+        batch = self._hearing.recorded()
+        raw, intrinsic = self.rewards.rewards(batch)
+        losses = self.rewards.learn(batch)
+        intrinsic = intrinsic.numpy()
         if self.intrinsic_only:
             buffer.rewards[:] = self.int_coef * intrinsic
             buffer.episode_starts[:] = 0.0  # non-episodic intrinsic returns (Burda et al.)
-            dones = np.zeros(num_envs, dtype=bool)
+            dones = np.zeros(buffer.n_envs, dtype=bool)
         else:
             buffer.rewards[:] += self.int_coef * intrinsic
             dones = self.locals["dones"]
@@ -237,18 +243,7 @@ class IntrinsicRewardCallback(BaseCallback):
     # ------------------------------------------------------------------- checkpoints
     def state_dict(self) -> dict[str, Any]:
         """The module's and the normaliser's state (tensors and numbers only)."""
-        return {
-            "method": self.method,
-            "module": self.module.state_dict(),
-            "normalizer": self.normalizer.state_dict(),
-        }
-
-    def _load_state(self, state: dict[str, Any]) -> None:
-        if state["method"] != self.method:
-            raise ValueError(f"the saved state is of method '{state['method']}', not {self.method}")
-        self.module.load_state_dict(state["module"])
-        self.normalizer.load_state_dict(state["normalizer"])
-        self._stage = self.module.reward_stage
+        return {"method": self.method, **self.rewards.state_dict()}
 
     def save(self, path: str | Path) -> Path:
         """Write the state to ``path`` (say ``model.zip``'s neighbour ``model.intrinsic.pt``)."""
@@ -259,7 +254,9 @@ class IntrinsicRewardCallback(BaseCallback):
     def load(self, path: str | Path) -> None:
         """Restore a :meth:`save` d state; before training starts, it waits for the module."""
         state = torch.load(path, map_location="cpu", weights_only=True)
-        if self.module is None:
+        if state["method"] != self.method:
+            raise ValueError(f"the saved state is of method '{state['method']}', not {self.method}")
+        if self.rewards is None:
             self._pending_state = state
         else:
-            self._load_state(state)
+            self.rewards.load_state_dict(state)

@@ -1,0 +1,129 @@
+"""Collecting a rollout: the policy (or uniform random actions) steps the envs ``T`` times.
+
+Steps are recorded by the same :class:`~noisy_agents.rewards.recorder.TransitionRecorder` that
+every loop feeding a reward module uses, into the trainer's preallocated :class:`Rollout`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from gymnasium.vector import VectorEnv
+
+from noisy_agents.agent.networks import ActorCritic
+from noisy_agents.agent.rollout import Rollout
+from noisy_agents.rewards.recorder import TransitionRecorder
+
+
+class RolloutCollector:
+    """Steps ``envs`` (observing ``image`` and ``sound``, autoreset SAME_STEP) and fills
+    rollouts; remembers where the envs stand between rollouts.
+
+    Args:
+        envs: the vector env.
+        device: the policy's device.
+        action_rng: the random-policy reference's actions.
+        extrinsic_gamma: the extrinsic stream's discount, to bootstrap time-limit ends from
+            the policy's value (``None``: no extrinsic stream).
+    """
+
+    def __init__(
+        self,
+        envs: VectorEnv,
+        device: torch.device,
+        action_rng: np.random.Generator,
+        extrinsic_gamma: float | None,
+    ) -> None:
+        self.envs = envs
+        self.device = device
+        self.action_rng = action_rng
+        self.extrinsic_gamma = extrinsic_gamma
+        self.recorder = TransitionRecorder()
+        self.num_actions = int(envs.single_action_space.n)
+        # Images reach a GPU from pinned memory without blocking; the action's copy back (which
+        # the envs need) is the step's one synchronisation, after which the buffer is free again.
+        self._staging = torch.empty(
+            (envs.num_envs, *envs.single_observation_space["image"].shape),
+            dtype=torch.uint8,
+            pin_memory=device.type == "cuda",
+        )
+
+    @property
+    def observation(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The images and sounds the envs stand at, one row per env."""
+        observation = self.recorder.observation
+        return torch.from_numpy(observation["image"]), torch.from_numpy(observation["sound"])
+
+    def start(self, observation: dict[str, np.ndarray]) -> None:
+        """The envs stand at ``observation`` (after a reset or a replay)."""
+        self.recorder.start(observation)
+
+    def collect(self, rollout: Rollout, policy: ActorCritic | None) -> list[dict[str, Any]]:
+        """Fill ``rollout`` with ``T`` steps of every env, acting with ``policy`` (``None``:
+        uniformly at random); returns the episodes that ended, in order, each as its step
+        ``t``, ``env_index``, ``extrinsic_return``, ``length`` and the env's own counters."""
+        steps, num_envs = rollout.actions.shape
+        episodes: list[dict[str, Any]] = []
+        for t in range(steps):
+            image, sound = self.observation
+            rollout.observations[t] = image
+            rollout.observation_sounds[t] = sound
+            with torch.inference_mode():
+                if policy is None:
+                    action = torch.from_numpy(
+                        self.action_rng.integers(0, self.num_actions, num_envs)
+                    )
+                else:
+                    action, log_prob, _, value = policy.act(self._on_device(image))
+                    rollout.log_probs[t] = log_prob
+                    for head, head_values in rollout.values.items():
+                        head_values[t] = value[head]
+                    action = action.cpu()
+            rollout.actions[t] = action
+            obs, reward, terminated, truncated, info = self.envs.step(action.numpy())
+            step = self.recorder.record(action.numpy(), obs, terminated, truncated, info)
+            ended = np.logical_or(terminated, truncated)
+            rollout.next_observations[t] = step.next_observations
+            rollout.sounds[t] = step.sounds
+            rollout.extrinsic_rewards[t] = torch.from_numpy(np.asarray(reward, dtype=np.float32))
+            rollout.dones[t] = torch.from_numpy(ended)
+            rollout.bootstraps[t] = 0.0
+            for env_index in np.flatnonzero(ended):
+                episodes.append(self._episode(t, env_index, info))
+                if truncated[env_index] and not terminated[env_index]:
+                    rollout.bootstraps[t, env_index] = self._bootstrap(
+                        policy, step.next_observations[env_index]
+                    )
+        return episodes
+
+    def _episode(self, t: int, env_index: int, info: dict[str, Any]) -> dict[str, Any]:
+        final_info = info["final_info"]
+        episode: dict[str, Any] = {
+            "t": t,
+            "env_index": int(env_index),
+            "extrinsic_return": float(final_info["episode"]["r"][env_index]),
+            "length": int(final_info["episode"]["l"][env_index]),
+        }
+        # An env's own per-episode counts (Billiard's collisions), from EpisodeCounters.
+        counters = final_info.get("episode_counters", {})
+        for name, values in counters.items():
+            if not name.startswith("_") and counters[f"_{name}"][env_index]:
+                episode[name] = values[env_index].item()
+        return episode
+
+    def _bootstrap(self, policy: ActorCritic | None, final_image: torch.Tensor) -> float:
+        """A time limit is not a real end: ``gamma_ext * V_ext(final observation)``. A game
+        that ended on the time limit's last step did end (terminated): nothing follows it."""
+        if self.extrinsic_gamma is None or policy is None:
+            return 0.0
+        with torch.no_grad():
+            value = policy.values(final_image[None].to(self.device))["ext"].item()
+        return self.extrinsic_gamma * value
+
+    def _on_device(self, images: torch.Tensor) -> torch.Tensor:
+        """``images`` on the policy's device; through pinned staging memory to a GPU."""
+        if self.device.type == "cpu":
+            return images
+        return self._staging.copy_(images).to(self.device, non_blocking=True)

@@ -1,0 +1,112 @@
+"""What every training loop does around a reward module, written once.
+
+:class:`IntrinsicRewardPipeline` owns a module, its warm-up, the normaliser of its rewards and
+the normaliser's restart when the module's reward changes kind. Our trainer, the SB3 callback
+and the vector wrapper all drive one, so a method gives the same raw and normalised rewards
+in each (``tests/test_pipeline.py`` checks it):
+
+1. before the loop's step 0, :meth:`~IntrinsicRewardPipeline.warm_up` runs the random-action
+   rollouts the module asks for (never charged to the agent's budget, never scored);
+2. :meth:`~IntrinsicRewardPipeline.rewards` scores transitions: raw rewards, and the same divided
+   by a running std of the per-env discounted intrinsic return (RND's normalisation);
+3. :meth:`~IntrinsicRewardPipeline.learn` trains the module on transitions it has scored; when
+   that changes the module's reward (AEP's phase switch) the statistics restart, so that the
+   new reward is normalised by its own returns only.
+
+Loops that add the intrinsic reward to the extrinsic one clip the extrinsic reward first
+(:func:`clip_extrinsic`, as Mnih et al. and our trainer's extrinsic stream).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from gymnasium.vector import VectorEnv
+
+from noisy_agents.errors import UserError
+from noisy_agents.rewards.base import IntrinsicReward, Transitions
+from noisy_agents.rewards.normalization import IntrinsicRewardNormalizer
+from noisy_agents.rewards.random_rollouts import random_rollout
+
+#: Extrinsic rewards are clipped to [-EXTRINSIC_CLIP, EXTRINSIC_CLIP] wherever they are used.
+EXTRINSIC_CLIP = 1.0
+
+
+class NonFiniteError(UserError):
+    """A loss or reward became NaN/inf."""
+
+
+def clip_extrinsic(rewards: torch.Tensor | np.ndarray) -> Any:
+    """Extrinsic rewards clipped to [-1, 1] (Mnih et al. 2015), torch or numpy."""
+    if isinstance(rewards, torch.Tensor):
+        return rewards.clamp(-EXTRINSIC_CLIP, EXTRINSIC_CLIP)
+    return np.clip(rewards, -EXTRINSIC_CLIP, EXTRINSIC_CLIP)
+
+
+class IntrinsicRewardPipeline:
+    """A reward module, its warm-up and its normalised rewards, for ``num_envs`` envs.
+
+    Args:
+        module: the method's reward module.
+        num_envs: envs per step; scored batches are time-major, ``num_envs`` rows a step.
+        gamma: discount of the intrinsic returns whose running std normalises the rewards.
+    """
+
+    def __init__(self, module: IntrinsicReward, num_envs: int, gamma: float) -> None:
+        self.module = module
+        self.num_envs = num_envs
+        self.gamma = gamma
+        self.normalizer = IntrinsicRewardNormalizer(num_envs, gamma)
+        #: The kind of reward the normaliser's statistics are of (the module's ``reward_stage``).
+        self.reward_stage = module.reward_stage
+
+    def warm_up(self, envs: VectorEnv, rollout_steps: int, rng: np.random.Generator) -> int:
+        """Feed the module random-action rollouts of ``rollout_steps`` steps per env
+        (``compute`` then ``update``, as in training) for as long as its
+        :attr:`~noisy_agents.rewards.base.IntrinsicReward.random_actions` asks for them; returns
+        the agent steps this took (0 for a module that needs none).
+
+        The envs are left wherever the warm-up took them: callers reset them, so that the
+        scored episodes start afresh.
+        """
+        steps = 0
+        if not self.module.random_actions:
+            return steps
+        observation, _ = envs.reset()
+        while self.module.random_actions:
+            batch, observation = random_rollout(envs, rollout_steps, rng, observation)
+            self.module.compute(batch)
+            self.module.update(batch)
+            steps += len(batch)
+        return steps
+
+    def rewards(self, batch: Transitions) -> tuple[torch.Tensor, torch.Tensor]:
+        """The raw and the normalised intrinsic rewards of ``batch``, ``(steps, num_envs)``
+        float32 each; updates the normaliser's statistics with them."""
+        raw = self.module.compute(batch).reshape(-1, self.num_envs)
+        if not torch.isfinite(raw).all():
+            raise NonFiniteError(f"non-finite intrinsic reward from method '{self.module.name}'")
+        return raw, self.normalizer(raw)
+
+    def learn(self, batch: Transitions) -> dict[str, float]:
+        """Train the module on ``batch`` (already scored); its losses. Restarts the statistics
+        when this changed the module's reward."""
+        losses = self.module.update(batch)
+        if not all(np.isfinite(value) for value in losses.values()):
+            raise NonFiniteError(f"non-finite reward-module loss from method '{self.module.name}'")
+        if self.module.reward_stage != self.reward_stage:
+            self.reward_stage = self.module.reward_stage
+            self.normalizer = IntrinsicRewardNormalizer(self.num_envs, self.gamma)
+        return losses
+
+    def state_dict(self) -> dict[str, Any]:
+        """The module's and the normaliser's state (tensors, numbers and strings only)."""
+        return {"module": self.module.state_dict(), "normalizer": self.normalizer.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`state_dict` returned."""
+        self.module.load_state_dict(state["module"])
+        self.normalizer.load_state_dict(state["normalizer"])
+        self.reward_stage = self.module.reward_stage
