@@ -4,11 +4,11 @@
     python benchmarks/bit_identity.py compare /tmp/before   # new code: exit 1 on a difference
 
 Each case is a `noisy-agents train` run (AEP and RND on Frostbite, AEP on Billiard, See-Hear-
-Explore on Frostbite) with one torch thread and sync envs, long enough to cross a reward-stage
-change (AEP's phase switch), the baselines' warm-up, episode ends and a resume from a
-mid-run checkpoint. Compared: every tensor of the final checkpoint's policy, optimiser, reward
-module and normaliser, and ``metrics.csv`` and ``episodes.csv`` cell by cell (``sps``, the
-wall-clock rate, aside).
+Explore and AEP's three ablations on Frostbite) with one torch thread and sync envs, long enough
+to cross a reward-stage change (AEP's phase switch), the baselines' warm-up, episode ends and a
+resume from a mid-run checkpoint. Compared: every tensor of the final checkpoint's policy,
+optimiser, reward module and normaliser, and ``metrics.csv`` and ``episodes.csv`` cell by cell
+(``sps``, the wall-clock rate, aside).
 """
 
 from __future__ import annotations
@@ -41,6 +41,13 @@ CASES: dict[str, list[str]] = {
         "--reward-option collect_steps=192 --reward-option max_events=4",
         "frostbite-audio-visual": "--env Frostbite --method audio-visual --steps 384 "
         "--env-option max_episode_steps=60 --reward-option init_steps=96",
+        "frostbite-aep-random-collection": "--env Frostbite --method aep-random-collection "
+        "--steps 512 --env-option max_episode_steps=90 "
+        "--reward-option collect_steps=256 --reward-option max_events=4",
+        "frostbite-sound-regression": "--env Frostbite --method sound-regression --steps 512 "
+        "--env-option max_episode_steps=90 --reward-option collect_steps=256",
+        "frostbite-sound-novelty": "--env Frostbite --method sound-novelty --steps 256 "
+        "--env-option max_episode_steps=90",
     }.items()
 }
 #: Columns that measure the machine, not the run.

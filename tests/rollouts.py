@@ -2,11 +2,53 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from noisy_agents.agent.trainer import Trainer
+from noisy_agents.config import TrainConfig
 from noisy_agents.rewards import IntrinsicReward
+from noisy_agents.runs import RunDirectory
+
+#: The smallest runs that still make real PPO updates: the end-to-end tests' sizes.
+TINY = dict(
+    num_envs=2,
+    rollout_steps=32,
+    update_epochs=1,
+    num_minibatches=2,
+    progress=False,
+    torch_threads=1,
+)
+#: AEP at a tiny size: phase 2 from the second rollout, small networks.
+TINY_AEP = {"collect_steps": 64, "encoder_dim": 32, "hidden_dim": 32}
+
+
+def tiny_config(tmp_path: Path, **overrides) -> TrainConfig:
+    """A tiny run of AEP (``overrides`` change it) on Frostbite, in ``tmp_path / "run"``."""
+    method = overrides.get("method", "aep")
+    values = {
+        "env": "Frostbite",
+        "method": method,
+        "steps": 128,
+        "reward_options": TINY_AEP if method == "aep" else {},
+        "run_dir": str(tmp_path / "run"),
+        **TINY,
+        **overrides,
+    }
+    return TrainConfig(**values)
+
+
+def train(config: TrainConfig) -> RunDirectory:
+    """Train ``config`` in a new run directory, to its last step."""
+    run = RunDirectory.create(config.run_dir, config)
+    Trainer(config, run).train()
+    return run
+
+
+# ------------------------------------------------------------------------ PPO pieces
 
 
 class StatelessReward(IntrinsicReward):

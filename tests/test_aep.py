@@ -3,21 +3,31 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
-from rollouts import TinyHearingEnv
+from rollouts import TinyHearingEnv, tiny_config
 from scipy.io import wavfile
-from test_trainer import tiny_config
 
 from noisy_agents.agent.trainer import Trainer
+from noisy_agents.cli import main
+from noisy_agents.config import TrainConfig
 from noisy_agents.envs.atari import ATARI_SAMPLE_RATE
 from noisy_agents.errors import UserError
-from noisy_agents.rewards import EnvSpec, Transitions, make_reward, random_transitions
-from noisy_agents.rewards.aep import COLLECT, PREDICT, DeafPhaseError
+from noisy_agents.rewards import (
+    EnvSpec,
+    Transitions,
+    check_reward_options,
+    make_reward,
+    random_transitions,
+    reward_options,
+)
+from noisy_agents.rewards.aep import COLLECT, PREDICT, AEPFamily, AEPOptions, DeafPhaseError
+from noisy_agents.rewards.sound_clusters import Collector
 from noisy_agents.runs import RunDirectory
 
 CPU = torch.device("cpu")
@@ -151,7 +161,7 @@ def test_phase_switch_and_kmeans_on_real_game_clips(frostbite_batches, tmp_path)
     assert heard == set(labels.unique().tolist()) and len(clips) <= 3 * len(heard)
     rate, pcm = wavfile.read(clips[0])
     event, index = (int(part) for part in clips[0].stem.split("_")[1:])
-    original = aep.examples[event][index][1]
+    original = aep.target.examples[event][index][1]
     assert rate == ATARI_SAMPLE_RATE and pcm.dtype == np.int16 and pcm.shape == original.shape
     np.testing.assert_allclose(pcm / 32767, original, atol=1 / 32767)
 
@@ -189,7 +199,7 @@ def test_a_bfloat16_classifier_rewards_as_a_float32_one_does(frostbite_batches):
             module.compute(fresh(batch))
             module.update(fresh(batch))
     assert modules[0].metrics() == modules[1].metrics()
-    assert torch.equal(modules[0].event_centres, modules[1].event_centres)
+    assert torch.equal(modules[0].target.event_centres, modules[1].target.event_centres)
     rewards = [m.compute(fresh(frostbite_batches[2])) for m in modules]
     assert rewards[1].dtype == torch.float32
     assert torch.corrcoef(torch.stack(rewards))[0, 1] > 0.99
@@ -245,3 +255,66 @@ def test_a_phase_one_that_hears_two_sounds_goes_on():
     module.compute(batch)
     module.update(batch)
     assert module.metrics() == {"phase": PREDICT, "n_events": 3.0}
+
+
+# ------------------------------------------------------------------ the family's parts
+#: What each method's parts read: phase 1's clustering; phase 2's budget and network; the
+#: event classes' count.
+CLUSTERING = {"novelty_threshold", "max_clusters", "max_collected", "features"}
+PHASE_TWO = {"collect_steps", "patience_steps", "encoder_dim", "hidden_dim", "learning_rate"}
+PHASE_TWO |= {"epochs", "minibatches", "precision"}
+EVENT_CLASSES = {"max_events", "event_count"}
+
+
+def test_each_method_of_the_family_takes_the_options_of_its_parts_and_no_other():
+    assert set(reward_options("aep")) == CLUSTERING | PHASE_TWO | EVENT_CLASSES
+    assert set(reward_options("aep-random-collection")) == CLUSTERING | PHASE_TWO | EVENT_CLASSES
+    assert set(reward_options("sound-regression")) == CLUSTERING | PHASE_TWO
+    assert set(reward_options("sound-novelty")) == CLUSTERING
+
+
+@pytest.mark.parametrize(
+    ("method", "unused"),
+    [("sound-regression", "max_events"), ("sound-novelty", "collect_steps")],
+)
+def test_an_ablation_refuses_an_option_it_does_not_use(method, unused, capsys):
+    with pytest.raises(UserError, match=f"method '{method}' has no option {unused}; its opt"):
+        make_reward(method, SPEC, CPU, **{unused: 4})
+    assert main(["train", "--method", method, "--help-options"]) == 0
+    listed = capsys.readouterr().out
+    assert "novelty_threshold" in listed and unused not in listed
+
+
+def test_a_method_whose_options_are_not_its_parts_options_is_refused():
+    with pytest.raises(TypeError, match="Options must hold its parts' options and no other"):
+
+        class NoveltyWithABudget(AEPFamily):  # would accept AEP's options, using phase 1's
+            Options = AEPOptions
+            phase_one = Collector
+            phase_two = None
+
+
+@pytest.mark.parametrize("method", ["sound-regression", "sound-novelty"])
+def test_an_ablation_run_from_before_the_split_loads_and_resumes(method, tmp_path):
+    """Until the family was split into parts, every method saved all of AEP's options in its
+    config.json and checkpoints; such a run still loads, to the options it now takes, and
+    resumes from its checkpoint."""
+    config = tiny_config(tmp_path, method=method, steps=128, checkpoint_every=1)
+    run = RunDirectory.create(config.run_dir, config)
+    Trainer(config, run).train()
+    saved = config.resolved().to_dict()
+    older = {**saved, "reward_options": {**AEPOptions.defaults(), **saved["reward_options"]}}
+    assert older["reward_options"] != saved["reward_options"]
+    run.config_path.write_text(json.dumps(older))
+    state = torch.load(run.checkpoints / "update_000001.pt", weights_only=False)
+    torch.save({**state, "config": older}, run.latest_checkpoint)
+    (run.checkpoints / "update_000002.pt").unlink()
+
+    loaded = TrainConfig.load(run.config_path)
+    assert loaded.reward_options == saved["reward_options"]
+    with pytest.raises(UserError, match="has no option"):  # a new run asking for them
+        check_reward_options(method, older["reward_options"])
+    resumed = Trainer(loaded, RunDirectory.open(run.path), resume=True)
+    assert resumed.update == 1
+    resumed.train()
+    assert resumed.global_step == 128

@@ -4,7 +4,6 @@ frames and sounds recorded from ALE games."""
 from __future__ import annotations
 
 import io
-from collections.abc import Iterator
 
 import pytest
 import torch
@@ -40,13 +39,7 @@ LEARNING_LOSS = {"icm": "inverse_loss", "icm-sound": "inverse_loss"}
 CPU = torch.device("cpu")
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread() -> Iterator[None]:
-    """Small networks on a shared 2-core machine: a second thread only adds contention."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")
@@ -93,6 +86,19 @@ def test_reward_shape(name: str, game: tuple[Transitions, EnvSpec]) -> None:
     assert rewards.shape == (len(batch),)
     assert rewards.dtype == torch.float32 and rewards.device == CPU
     assert torch.isfinite(rewards).all() and (rewards >= 0).all() and rewards.sum() > 0
+
+
+@pytest.mark.parametrize("name", ["rnd", "icm"])
+def test_a_device_string_builds_a_module_that_trains(
+    name: str, game: tuple[Transitions, EnvSpec]
+) -> None:
+    """``make_reward(name, spec, "cpu")``, as the README writes it, past the warm-up."""
+    batch, spec = game
+    module = make_reward(name, spec, "cpu", 0, **SMALL, feature_dim=32)
+    assert module.device == CPU
+    module.update(batch)  # the warm-up: statistics only
+    assert module.compute(batch).shape == (len(batch),)
+    assert module.update(batch)
 
 
 @pytest.mark.parametrize("name", BASELINES)

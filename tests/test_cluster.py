@@ -19,8 +19,8 @@ from ray.cluster_utils import Cluster
 
 from noisy_agents.config import TrainConfig
 from noisy_agents.experiments import load_sweep
-from noisy_agents.experiments.sweep import ATTEMPTS_FILE, DONE_MARKER, run_sweep, train_run
-from noisy_agents.runs import LOCK_FILE, RunDirectory
+from noisy_agents.experiments.sweep import ATTEMPTS_FILE, run_sweep, train_run
+from noisy_agents.runs import DONE_MARKER, LOCK_FILE, RunDirectory
 
 pytestmark = pytest.mark.slow
 

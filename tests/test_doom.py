@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from rollouts import TINY, train
 from test_billiard import audio_track
-from test_trainer import TINY, train
 
 from noisy_agents.agent.trainer import Trainer
 from noisy_agents.cli import main

@@ -31,8 +31,8 @@ from noisy_agents.experiments.aggregate import (
 from noisy_agents.experiments.plots import plot_runs
 from noisy_agents.experiments.report import write_report
 from noisy_agents.experiments.spec import preset_config, preset_files
-from noisy_agents.experiments.sweep import DONE_MARKER, ERROR_FILE, run_sweep, train_run
-from noisy_agents.runs import RunDirectory
+from noisy_agents.experiments.sweep import ERROR_FILE, run_sweep, train_run
+from noisy_agents.runs import DONE_MARKER, RunDirectory
 
 #: A run of four updates that takes a few seconds on two cores.
 TINY = {"steps": 256, "num_envs": 2, "rollout_steps": 32, "update_epochs": 1}
@@ -172,7 +172,7 @@ def test_failed_run_resumes_from_its_checkpoint_then_is_skipped(tmp_path, monkey
     assert (resumed.status, resumed.global_step) == ("done", 256)
     updates = [int(row["update"]) for row in RunDirectory(run_dir).metrics_log().rows()]
     assert updates == [1, 2, 3, 4]  # no row twice
-    assert (run_dir / DONE_MARKER).exists() and not (run_dir / ERROR_FILE).exists()
+    assert RunDirectory(run_dir).finished_steps() == 256 and not (run_dir / ERROR_FILE).exists()
 
     assert train_run("r", config, run_dir).status == "skipped"
     (run_dir / DONE_MARKER).unlink()  # finished by its checkpoint alone: skipped and re-marked
@@ -204,6 +204,32 @@ def sweep_dir(tmp_path_factory) -> Path:
 
 
 @pytest.mark.slow
+def test_train_and_resume_share_the_sweeps_run_lifecycle(tmp_path, capsys):
+    """A run trained by `train` is marked finished as a sweep's is (so `report --finished` finds
+    it); `resume` of a failed start starts it afresh; a finished run resumes to nothing."""
+    from noisy_agents.cli import main
+
+    run_dir = tmp_path / "runs" / "pong"
+    flags = ["--env", "Pong", "--method", "ppo", "--steps", "64", "--num-envs", "2"]
+    flags += ["--rollout-steps", "16", "--vectorization", "sync", "--no-progress"]
+    assert main(["train", *flags, "--run-dir", str(run_dir)]) == 0
+    run = RunDirectory(run_dir)
+    assert run.finished_steps() == 64
+    assert [r.path for r in load_runs([tmp_path / "runs"], finished_only=True)] == [run_dir]
+    assert main(["resume", str(run_dir), "--no-progress"]) == 0
+    assert "already finished (64 steps)" in capsys.readouterr().out
+
+    # A run that stopped before its first checkpoint: `resume` trains it from the start.
+    (run_dir / DONE_MARKER).unlink()
+    for checkpoint in run.checkpoints.iterdir():
+        checkpoint.unlink()
+    assert run.failed_start()
+    assert main(["resume", str(run_dir), "--no-progress"]) == 0
+    assert "starting it afresh" in capsys.readouterr().out
+    assert run.finished_steps() == 64
+    assert [int(row["update"]) for row in run.metrics_log().rows()] == [1, 2]
+
+
 def test_sweep_on_ray_reruns_only_what_is_unfinished(sweep_dir, monkeypatch):
     import noisy_agents.experiments.sweep as sweep_module
 

@@ -8,9 +8,8 @@ import numpy as np
 import pytest
 import torch
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
-from rollouts import StatelessReward, TinyHearingEnv
+from rollouts import TINY_AEP, StatelessReward, TinyHearingEnv, tiny_config, train
 from test_aep import SPEC, synthetic_batch
-from test_trainer import TINY_AEP, tiny_config, train
 
 from noisy_agents.agent.trainer import Trainer, value_streams
 from noisy_agents.config import TrainConfig
@@ -156,8 +155,8 @@ FAMILIES = {
         )
     },
     "aep": {
-        name: TINY_AEP
-        for name in ("aep", "aep-random-collection", "sound-regression", "sound-novelty")
+        **{name: TINY_AEP for name in ("aep", "aep-random-collection", "sound-regression")},
+        "sound-novelty": {},  # phase 1 all along: no budget, no network
     },
 }
 
@@ -204,8 +203,8 @@ def test_aep_and_its_random_collection_ablation_cluster_the_same_number_of_clips
     options = {**TINY_AEP, "max_collected": 1_000}
     aep = train_arm(tmp_path, "Frostbite", "aep", options)
     ablation = train_arm(tmp_path, "Frostbite", "aep-random-collection", options)
-    assert aep.reward.collected_steps == ablation.reward.collected_steps == 64
-    assert aep.reward.phase == ablation.reward.phase == PREDICT
+    assert aep.rewards.module.collected_steps == ablation.rewards.module.collected_steps == 64
+    assert aep.rewards.module.phase == ablation.rewards.module.phase == PREDICT
     assert policy_steps(aep) == policy_steps(ablation) == 4
     assert (aep.warmup_steps, ablation.warmup_steps) == (0, 64)
 
@@ -282,7 +281,10 @@ def test_observation_sounds_are_the_previous_clip_and_silence_after_a_reset():
 
 # -------------------------------------------------------------------- sound regression
 def test_sound_regression_is_aep_with_another_target():
-    assert reward_options("sound-regression") == reward_options("aep")
+    event_classes = {"max_events", "event_count"}
+    assert reward_options("sound-regression") == {
+        key: value for key, value in reward_options("aep").items() if key not in event_classes
+    }
     options = dict(collect_steps=256, encoder_dim=32, hidden_dim=32, learning_rate=1e-2)
     aep = make_reward("aep", SPEC, CPU, **options)
     regression = make_reward("sound-regression", SPEC, CPU, **options)
@@ -293,15 +295,15 @@ def test_sound_regression_is_aep_with_another_target():
         aep.update(a)
         regression.update(b)
     assert aep.metrics()["phase"] == regression.metrics()["phase"] == PREDICT
-    torch.testing.assert_close(aep.event_scale, regression.event_scale)
+    torch.testing.assert_close(aep.target.event_scale, regression.target.event_scale)
 
     # Targets live in AEP's family-weighted space: the reward is the squared distance there.
     batch = synthetic_batch(rng_b)
     rewards = regression.compute(batch)
     features = regression.sound_features(batch)
     with torch.no_grad():
-        prediction = regression.classifier(batch.observations, batch.actions)
-    target = (features - regression.event_mean) * regression.event_scale
+        prediction = regression.target.classifier(batch.observations, batch.actions)
+    target = (features - regression.target.event_mean) * regression.target.event_scale
     expected = (prediction - target).square().sum(1)
     torch.testing.assert_close(rewards, expected, rtol=1e-4, atol=1e-6)
 

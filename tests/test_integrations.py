@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
+from rollouts import TINY_AEP, tiny_config, train
 from stable_baselines3 import A2C, PPO
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -19,16 +19,10 @@ from noisy_agents.integrations.vector import IntrinsicRewardVectorWrapper
 from noisy_agents.rewards import REWARDS
 from noisy_agents.rewards.aep import PREDICT
 
-TINY_AEP = {"collect_steps": 64, "encoder_dim": 32, "hidden_dim": 32}
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def tensorboard_tags(log_dir: Path) -> set[str]:
@@ -92,8 +86,6 @@ def test_sb3_a2c_with_rnd_adds_intrinsic_to_extrinsic_rewards():
 
 
 def test_sb3_and_our_trainer_end_phase_one_at_the_same_step(tmp_path):
-    from test_trainer import tiny_config, train
-
     ours = train(tiny_config(tmp_path, steps=128, reward_options=TINY_AEP)).metrics_log().rows()
     # Each row holds the phase after its update: phase 1 ended with the first row in phase 2.
     phase_one_steps = next(int(r["global_step"]) for r in ours if float(r["phase"]) == PREDICT)
@@ -170,7 +162,7 @@ SMALL_OPTIONS = {
     "aep": TINY_AEP,
     "aep-random-collection": TINY_AEP,
     "sound-regression": TINY_AEP,
-    "sound-novelty": {"encoder_dim": 32, "hidden_dim": 32},
+    "sound-novelty": {},
 }
 
 

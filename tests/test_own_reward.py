@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from test_trainer import tiny_config, train
+from rollouts import tiny_config, train
 
 from noisy_agents.cli import main
 from noisy_agents.rewards import REWARDS

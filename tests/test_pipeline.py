@@ -32,12 +32,7 @@ AEP = {"collect_steps": 32, "encoder_dim": 32, "hidden_dim": 32}
 RND = {"init_steps": 32}
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def spy_on_rewards(pipeline: IntrinsicRewardPipeline) -> list[tuple[torch.Tensor, torch.Tensor]]:

@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from rollouts import tiny_config, train
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-from test_trainer import error_line, tiny_config, train
 
 from noisy_agents.agent.trainer import Trainer
 from noisy_agents.cli import main
@@ -64,27 +64,29 @@ if not torch.cuda.is_available():
 
 
 @pytest.mark.parametrize(("flags", "message"), BAD_TRAIN_INPUTS)
-def test_bad_train_input_is_one_error_line_and_creates_nothing(flags, message, tmp_path, capsys):
+def test_bad_train_input_is_one_error_line_and_creates_nothing(
+    flags, message, tmp_path, capsys, error_line
+):
     run_dir = tmp_path / "run"
     assert main(["train", *SMALL, "--run-dir", str(run_dir), *flags]) == 2
-    assert message in error_line(capsys)
+    assert message in error_line()
     assert not run_dir.exists()
 
 
-def test_run_directories_that_cannot_hold_a_run(tmp_path, capsys):
+def test_run_directories_that_cannot_hold_a_run(tmp_path, capsys, error_line):
     a_file = tmp_path / "a-file"
     a_file.write_text("not a run")
     assert main(["train", *SMALL, "--run-dir", str(a_file)]) == 2
-    assert "is a file" in error_line(capsys)
+    assert "is a file" in error_line()
     other = tmp_path / "other"
     other.mkdir()
     (other / "notes.txt").write_text("mine")
     assert main(["train", *SMALL, "--run-dir", str(other)]) == 2
-    assert "other files and no run" in error_line(capsys)
+    assert "other files and no run" in error_line()
     assert sorted(p.name for p in other.iterdir()) == ["notes.txt"]
 
 
-def test_a_failed_start_is_started_afresh_by_the_same_command(tmp_path, capsys):
+def test_a_failed_start_is_started_afresh_by_the_same_command(tmp_path, capsys, error_line):
     """A run killed before its first checkpoint: the same train command takes its directory."""
     run_dir = tmp_path / "run"
     config = TrainConfig(env="Pong", method="ppo", run_dir=str(run_dir))
@@ -95,7 +97,7 @@ def test_a_failed_start_is_started_afresh_by_the_same_command(tmp_path, capsys):
     rows = RunDirectory(run_dir).metrics_log().rows()
     assert [int(r["global_step"]) for r in rows] == [64]
     assert main(argv) == 2  # now it holds a run
-    assert "already holds a run" in error_line(capsys)
+    assert "already holds a run" in error_line()
 
 
 @pytest.mark.parametrize(
@@ -113,7 +115,7 @@ def test_a_failed_start_is_started_afresh_by_the_same_command(tmp_path, capsys):
         (["resume", "{dir}/file"], "is a file, not a run directory"),
     ],
 )
-def test_bad_input_to_other_commands_is_one_error_line(argv, message, tmp_path, capsys):
+def test_bad_input_to_other_commands_is_one_error_line(argv, message, tmp_path, capsys, error_line):
     """Before: tracebacks from gymnasium or numpy (seeds), pathlib (an empty report name) or
     thread creation (a huge thread count), or files written as '.png' or into '.'."""
     (tmp_path / "file").write_text("not a run")
@@ -123,7 +125,7 @@ def test_bad_input_to_other_commands_is_one_error_line(argv, message, tmp_path, 
     except SystemExit as exit_:  # argparse's checks
         code = exit_.code
     assert code == 2
-    assert message in error_line(capsys)
+    assert message in error_line()
     assert sorted(tmp_path.iterdir()) == before
 
 
@@ -133,7 +135,7 @@ def test_steps_that_are_not_whole_batches_are_announced(tmp_path, capsys):
     assert "the run trains 1 updates, 64 steps" in capsys.readouterr().err
 
 
-def test_sweep_files_cannot_write_outside_out(tmp_path, capsys):
+def test_sweep_files_cannot_write_outside_out(tmp_path, capsys, error_line):
     for document, message in (
         ({"envs": ["../../Frostbite"], "methods": ["ppo"]}, "cannot name a directory"),
         ({"name": "../x", "envs": ["Pong"], "methods": ["ppo"]}, "cannot name a directory"),
@@ -148,10 +150,10 @@ def test_sweep_files_cannot_write_outside_out(tmp_path, capsys):
         path = tmp_path / "sweep.yaml"
         path.write_text(json.dumps(document))  # JSON is YAML
         assert main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 2
-        assert message in error_line(capsys)
+        assert message in error_line()
         assert not (tmp_path / "out").exists()
     assert main(["sweep", "smoke", "--gpus-per-run", "nan", "--out", str(tmp_path / "o")]) == 2
-    assert "--gpus-per-run must be a finite number" in error_line(capsys)
+    assert "--gpus-per-run must be a finite number" in error_line()
 
 
 def test_record_out_is_a_file_path_not_an_ffmpeg_protocol(tmp_path, monkeypatch):
@@ -187,12 +189,12 @@ def test_periodic_checkpoints_are_pruned_to_the_newest(tmp_path):
     assert run.latest_checkpoint.exists()
 
 
-def test_a_malformed_checkpoint_is_an_error_line(tmp_path, capsys):
+def test_a_malformed_checkpoint_is_an_error_line(tmp_path, capsys, error_line):
     run = train(tiny_config(tmp_path, method="ppo", steps=64))
     for path in (run.latest_checkpoint, *run.periodic_checkpoints()):
         torch.save({"weights": torch.zeros(1)}, path)  # loadable, but not ours
     assert main(["resume", str(run.path)]) == 2
-    assert "not a noisy-agents training checkpoint" in error_line(capsys)
+    assert "not a noisy-agents training checkpoint" in error_line()
 
 
 def test_two_writers_on_one_run_directory_are_refused(tmp_path):

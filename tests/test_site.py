@@ -15,9 +15,9 @@ from urllib.parse import unquote, urlparse
 
 import numpy as np
 import pytest
+from rollouts import tiny_config, train
 from scipy.io import wavfile
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-from test_trainer import tiny_config, train
 
 from noisy_agents.cli import main
 from noisy_agents.experiments.report import write_report

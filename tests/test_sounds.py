@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
+from rollouts import tiny_config, train
 
 from noisy_agents.cli import main
 from noisy_agents.experiments.sounds import (
@@ -147,8 +148,6 @@ def test_bad_input_is_one_error_line(argv, message, capsys, tmp_path):
 
 @pytest.mark.slow
 def test_a_trained_runs_policy_can_play(tmp_path, capsys):
-    from test_trainer import tiny_config, train
-
     run = train(tiny_config(tmp_path, env="Pong", method="ppo", steps=64))
     out = tmp_path / "sounds"
     argv = ["sounds", "Pong", "--policy", str(run.path), "--steps", "128", "--out", str(out)]

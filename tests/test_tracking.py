@@ -7,7 +7,7 @@ import struct
 import time
 
 import pytest
-from test_trainer import TINY_AEP, tiny_config, train
+from rollouts import TINY_AEP, tiny_config, train
 
 from noisy_agents.errors import UserError
 from noisy_agents.tracking import WANDB_ID_FILE, make_tracker

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from rollouts import StatelessReward
+from rollouts import TINY_AEP, StatelessReward, tiny_config, train
 
 import noisy_agents
 from noisy_agents.agent.networks import ActorCritic
@@ -29,38 +29,7 @@ from noisy_agents.rewards import REWARDS, register
 from noisy_agents.rewards.normalization import IntrinsicRewardNormalizer
 from noisy_agents.runs import RunDirectory
 
-TINY = dict(
-    num_envs=2,
-    rollout_steps=32,
-    update_epochs=1,
-    num_minibatches=2,
-    progress=False,
-    torch_threads=1,
-)
-TINY_AEP = {"collect_steps": 64, "encoder_dim": 32, "hidden_dim": 32}
 
-
-def tiny_config(tmp_path: Path, **overrides) -> TrainConfig:
-    method = overrides.get("method", "aep")
-    values = {
-        "env": "Frostbite",
-        "method": method,
-        "steps": 128,
-        "reward_options": TINY_AEP if method == "aep" else {},
-        "run_dir": str(tmp_path / "run"),
-        **TINY,
-        **overrides,
-    }
-    return TrainConfig(**values)
-
-
-def train(config: TrainConfig) -> RunDirectory:
-    run = RunDirectory.create(config.run_dir, config)
-    Trainer(config, run).train()
-    return run
-
-
-# ------------------------------------------------------------------------ PPO pieces
 def test_gae_episodic_and_non_episodic():
     rewards = torch.tensor([[1.0], [0.0], [2.0]])
     values = torch.tensor([[0.5], [0.5], [0.5]])
@@ -466,13 +435,6 @@ def test_evaluate_prints_json(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------------ bad input
-def error_line(capsys) -> str:
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1, err
-    assert err[0].startswith("error: ")
-    return err[0]
-
-
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
@@ -485,9 +447,11 @@ def error_line(capsys) -> str:
         ),
     ],
 )
-def test_bad_train_arguments_exit_2_with_one_error_line(argv, message, capsys, tmp_path):
+def test_bad_train_arguments_exit_2_with_one_error_line(
+    argv, message, capsys, tmp_path, error_line
+):
     assert main([*argv, "--run-dir", str(tmp_path / "never")]) == 2
-    assert message in error_line(capsys)
+    assert message in error_line()
     assert not (tmp_path / "never").exists()
 
 
@@ -501,11 +465,11 @@ def test_bad_train_arguments_exit_2_with_one_error_line(argv, message, capsys, t
         ["bench", "--precision", "half"],
     ],
 )
-def test_bad_flag_values_exit_2(argv, capsys):
+def test_bad_flag_values_exit_2(argv, capsys, error_line):
     with pytest.raises(SystemExit) as exited:
         main(argv)
     assert exited.value.code == 2
-    error_line(capsys)
+    error_line()
 
 
 @pytest.mark.parametrize(
@@ -516,34 +480,34 @@ def test_bad_flag_values_exit_2(argv, capsys):
         (["bench", "--torch-threads", "-1"], "--torch-threads must be an integer in [0, "),
     ],
 )
-def test_bad_bench_arguments_exit_2_before_measuring(argv, message, capsys):
+def test_bad_bench_arguments_exit_2_before_measuring(argv, message, capsys, error_line):
     assert main(argv) == 2
-    assert message in error_line(capsys)
+    assert message in error_line()
 
 
-def test_missing_and_corrupt_run_directories(tmp_path, capsys):
+def test_missing_and_corrupt_run_directories(tmp_path, capsys, error_line):
     assert main(["resume", str(tmp_path / "nowhere")]) == 2
-    assert "does not exist" in error_line(capsys)
+    assert "does not exist" in error_line()
     run = train(tiny_config(tmp_path, env="Pong", method="ppo", steps=64))
     run.latest_checkpoint.write_bytes(b"not a checkpoint")
     assert main(["evaluate", str(run.path), "--episodes", "1", "--max-steps", "50"]) == 0
     assert "resuming from update_000001.pt" in capsys.readouterr().err  # the periodic one
     (run.checkpoints / "update_000001.pt").write_bytes(b"nor this")
     assert main(["evaluate", str(run.path)]) == 2
-    assert "no readable checkpoint" in error_line(capsys)
+    assert "no readable checkpoint" in error_line()
     run.config_path.write_text("{ broken")
     assert main(["resume", str(run.path)]) == 2
-    assert "not valid JSON" in error_line(capsys)
+    assert "not valid JSON" in error_line()
 
 
-def test_checkpoint_from_another_config_is_refused(tmp_path, capsys):
+def test_checkpoint_from_another_config_is_refused(tmp_path, capsys, error_line):
     run = train(tiny_config(tmp_path, env="Pong", method="ppo", steps=64))
     config = json.loads(run.config_path.read_text())
     config["steps"] = 128
     config["learning_rate"] = 1e-3
     run.config_path.write_text(json.dumps(config))
     assert main(["resume", str(run.path)]) == 2
-    assert "another config (differs in: learning_rate, steps)" in error_line(capsys)
+    assert "another config (differs in: learning_rate, steps)" in error_line()
 
 
 @pytest.fixture
@@ -564,7 +528,9 @@ def nan_reward():
     del REWARDS["test-nan"]
 
 
-def test_nan_reward_stops_the_run_after_saving_a_checkpoint(tmp_path, capsys, nan_reward):
+def test_nan_reward_stops_the_run_after_saving_a_checkpoint(
+    tmp_path, capsys, nan_reward, error_line
+):
     argv = [
         "train",
         "--env",
@@ -582,7 +548,7 @@ def test_nan_reward_stops_the_run_after_saving_a_checkpoint(tmp_path, capsys, na
         "--no-progress",
     ]
     assert main(argv) == 2
-    line = error_line(capsys)
+    line = error_line()
     assert "non-finite intrinsic reward from method 'test-nan' at update 2" in line
     assert "latest.pt keeps update 1" in line
     checkpoints = tmp_path / "nan" / "checkpoints"
@@ -593,7 +559,7 @@ def test_nan_reward_stops_the_run_after_saving_a_checkpoint(tmp_path, capsys, na
 SMALL_OPTIONS = {
     "aep": TINY_AEP,
     "aep-random-collection": TINY_AEP,
-    "sound-novelty": {"encoder_dim": 32, "hidden_dim": 32},
+    "sound-novelty": {},
     "sound-regression": TINY_AEP,
     **{
         name: {"init_steps": 64}
@@ -640,12 +606,12 @@ def test_every_config_field_is_a_train_flag(capsys):
     )
 
 
-def test_help_options_lists_a_methods_options(capsys):
+def test_help_options_lists_a_methods_options(capsys, error_line):
     assert main(["train", "--method", "rnd", "--help-options"]) == 0
     out = capsys.readouterr().out
     assert "predictor_proportion 1.0" in out and "init_steps           10000" in out
     assert main(["train", "--method", "rdn", "--help-options"]) == 2
-    assert "did you mean rnd" in error_line(capsys)
+    assert "did you mean rnd" in error_line()
 
 
 @pytest.mark.slow

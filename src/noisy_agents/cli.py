@@ -17,7 +17,7 @@ from noisy_agents.config import CHOICES, MAX_SEED, POSITIVE_INTS, TrainConfig, c
 from noisy_agents.errors import UserError
 from noisy_agents.experiments.aggregate import CURVE_KINDS, run_summary
 from noisy_agents.experiments.spec import preset_config, preset_files
-from noisy_agents.nn import DEVICES, PRECISIONS
+from noisy_agents.nn import DEVICES, PRECISIONS, select_device
 
 
 def parse_key_values(pairs: list[str], flag: str) -> dict[str, Any]:
@@ -206,14 +206,15 @@ def run_resume(args: argparse.Namespace) -> int:
     from noisy_agents.runs import continue_run
 
     run, config, resume = continue_run(args.run_dir)
-    finished_steps = run.finished_steps()
-    if finished_steps is not None:
-        print(f"{run.path} already finished ({finished_steps} steps)")
-        return 0
     config.progress = not args.no_progress
     if args.torch_threads is not None:
         config.torch_threads = args.torch_threads
-    trainer = Trainer(config, run, resume=resume)
+    trainer = Trainer(config, run, resume=resume)  # checks the checkpoint against config.json
+    if trainer.finished:
+        run.mark_finished(trainer.global_step)
+        trainer.close()
+        print(f"{run.path} already finished ({trainer.global_step} steps)")
+        return 0
     if resume:
         print(f"resuming {run.path} at update {trainer.update} ({trainer.global_step} steps)")
     else:
@@ -308,7 +309,6 @@ def run_report(args: argparse.Namespace) -> int:
 
 
 def run_bench(args: argparse.Namespace) -> int:
-    from noisy_agents.agent.trainer import select_device
     from noisy_agents.bench import WARMUP_UPDATES, run_benchmarks
     from noisy_agents.rewards import REWARDS
 

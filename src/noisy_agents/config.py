@@ -21,7 +21,7 @@ from typing import Any
 from noisy_agents.envs import VECTORIZATION_MODES, resolved_env_options
 from noisy_agents.errors import UserError
 from noisy_agents.nn import DEVICES, PRECISIONS
-from noisy_agents.rewards import reward_class
+from noisy_agents.rewards import REWARDS, reward_class
 from noisy_agents.tracking import TRACKERS
 
 #: The largest seed every RNG takes (numpy's and ALE's are 32-bit).
@@ -82,7 +82,11 @@ class TrainConfig:
     """One training run: environment, intrinsic reward, PPO hyper-parameters, logging."""
 
     # What to train.
-    env: str = knob("Frostbite", "Atari game as the paper writes it, or Billiard")
+    env: str = knob(
+        "Frostbite",
+        "Atari game as the paper writes it (MsPacman), Billiard, Doom/<Scenario> "
+        "(Doom/DefendTheCenter), or a hearing Gymnasium id (module:EnvId imports its module)",
+    )
     method: str = knob("aep", "intrinsic reward (noisy_agents.rewards.REWARDS), or ppo")
     steps: int = knob(30_720, "agent steps over all envs (each is 4 emulator frames)")
     num_envs: int = knob(8, "parallel envs")
@@ -258,6 +262,16 @@ class TrainConfig:
             ) from None
         if not isinstance(values, dict):
             raise UserError(f"{path} does not hold a config; the run directory is corrupt")
+        return cls.from_saved(values)
+
+    @classmethod
+    def from_saved(cls, values: dict[str, Any]) -> TrainConfig:
+        """A config a run saved (its config.json, a checkpoint's): :meth:`from_dict`, with the
+        reward options of an older version of the method mapped to the current ones
+        (``IntrinsicReward.saved_options``)."""
+        method, options = values.get("method"), values.get("reward_options")
+        if method in REWARDS and isinstance(options, dict):
+            values = {**values, "reward_options": REWARDS[method].saved_options(options)}
         return cls.from_dict(values)
 
 

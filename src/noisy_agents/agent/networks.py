@@ -6,8 +6,7 @@ import torch
 from torch import nn
 from torch.distributions import Categorical
 
-from noisy_agents.config import PRECISIONS
-from noisy_agents.nn import autocast, conv_input, orthogonal_init_
+from noisy_agents.nn import PRECISIONS, autocast, conv_input, orthogonal_init_
 
 
 class ActorCritic(nn.Module):

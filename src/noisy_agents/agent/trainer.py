@@ -44,7 +44,7 @@ from noisy_agents.allocator import keep_freed_memory
 from noisy_agents.config import TrainConfig
 from noisy_agents.envs import available_cores, env_seeds, make, make_single_env
 from noisy_agents.errors import UserError
-from noisy_agents.nn import FRAME_DTYPES
+from noisy_agents.nn import FRAME_DTYPES, select_device
 from noisy_agents.provenance import resume_record, run_provenance
 from noisy_agents.rewards import EnvSpec, make_reward, reward_class
 from noisy_agents.rewards.pipeline import IntrinsicRewardPipeline, NonFiniteError, clip_extrinsic
@@ -55,18 +55,6 @@ from noisy_agents.tracking import WandbTracker, make_tracker
 RETURN_WINDOW = 20
 #: Clips of a rollout that go to TensorBoard's audio tab at each periodic checkpoint.
 TB_CLIPS = 3
-
-
-def select_device(name: str) -> torch.device:
-    """The device for ``auto`` (CUDA when available), ``cpu`` or ``cuda``; ``cuda`` without a
-    GPU raises :class:`UserError`."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise UserError(
-            "--device cuda was asked for but torch sees no CUDA device; use --device cpu"
-        )
-    return torch.device(name)
 
 
 def preflight(config: TrainConfig) -> None:
@@ -279,12 +267,22 @@ class Trainer:
             ) from None
         finally:
             progress.close()
-            self.writer.close()
             if self.tracker is not None:
                 self.tracker.close()
-            self.envs.close()
-            self._lock.close()
+            self.close()
         return self.run.path
+
+    @property
+    def finished(self) -> bool:
+        """Whether the run has trained to its last update."""
+        return self.update >= self.config.num_updates
+
+    def close(self) -> None:
+        """Release the envs, the TensorBoard writer and the run directory's lock (``train``
+        does when it ends; call it for a trainer that will not train)."""
+        self.writer.close()
+        self.envs.close()
+        self._lock.close()
 
     # ------------------------------------------------------------------------- the pieces
     def _warm_up(self) -> None:
@@ -443,7 +441,7 @@ class Trainer:
         """Continue from a checkpoint; returns why the episodes could not be replayed
         (``None``: the resume is exact)."""
         try:
-            changed = self.config.differences(TrainConfig.from_dict(state["config"]))
+            changed = self.config.differences(TrainConfig.from_saved(state["config"]))
         except (UserError, TypeError):
             changed = ["(unreadable)"]
         if changed:

@@ -114,8 +114,8 @@ def load_run(path: Path) -> RunData:
 
 
 def load_runs(paths: Iterable[Path], finished_only: bool = False) -> list[RunData]:
-    """Every run directory at or below ``paths`` (with ``finished_only``, those a sweep marked
-    finished); raises :class:`UserError` if there is none."""
+    """Every run directory at or below ``paths`` (with ``finished_only``, those that trained to
+    their last step); raises :class:`UserError` if there is none."""
     paths = list(paths)
     run_dirs = [p for p in find_run_dirs(paths) if is_finished(p) or not finished_only]
     if not run_dirs:

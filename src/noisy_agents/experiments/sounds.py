@@ -43,8 +43,10 @@ from noisy_agents.audio import make_sound_features  # noqa: E402
 from noisy_agents.envs import make  # noqa: E402
 from noisy_agents.errors import UserError  # noqa: E402
 from noisy_agents.gallery import draw_gallery  # noqa: E402
-from noisy_agents.rewards.aep import OnlineSoundClusters, event_classes  # noqa: E402
+from noisy_agents.rewards.aep import AEPOptions  # noqa: E402
 from noisy_agents.rewards.recorder import TransitionRecorder  # noqa: E402
+from noisy_agents.rewards.sound_clusters import OnlineSoundClusters  # noqa: E402
+from noisy_agents.rewards.sound_targets import CLIPS_PER_EVENT, event_classes  # noqa: E402
 
 #: The texture features' level gate (``SoundTextures.gate_db``): quieter clips count as silence.
 GATE_DB = -45.0
@@ -63,13 +65,14 @@ BACKGROUND_STRETCH_SECONDS = 1.0
 #: Below this fraction of sounding steps an env is silent.
 SILENT_FRACTION = 0.02
 CATEGORIES = ("event-driven", "action-driven", "background", "silent")
-#: AEP's defaults (``rewards/aep.py``), so the classes here are the ones AEP would define.
-NOVELTY_THRESHOLD = 1.2
-MAX_CLUSTERS = 64
-MAX_EVENTS = 16
+#: AEP's defaults, so that the classes here are the ones AEP would define.
+AEP_DEFAULTS = AEPOptions()
+NOVELTY_THRESHOLD = AEP_DEFAULTS.novelty_threshold
+MAX_CLUSTERS = AEP_DEFAULTS.max_clusters
+MAX_EVENTS = AEP_DEFAULTS.max_events
 EXAMPLES_PER_CLASS = 4
-#: Clips of each class kept to hear (``<env>-clips/``), as AEP keeps its own.
-CLIPS_PER_CLASS = 3
+#: Clips of each class kept to hear (``<env>-clips/``), as many as AEP keeps of its own.
+CLIPS_PER_CLASS = CLIPS_PER_EVENT
 
 
 @dataclass

@@ -104,6 +104,10 @@ def train_run(name: str, config: TrainConfig, run_dir: Path) -> RunResult:
             return RunResult(name, "skipped", finished_steps, time.perf_counter() - start)
         config.progress = False
         trainer = Trainer(config, run, resume=resume)
+        if trainer.finished:  # its last checkpoint was written, its done marker was not
+            run.mark_finished(trainer.global_step)
+            trainer.close()
+            return RunResult(name, "skipped", trainer.global_step, time.perf_counter() - start)
         attempt = _begin_attempt(run_dir, trainer.update)
         trainer.train()
         _end_attempt(run_dir, attempt, "done")

@@ -8,7 +8,7 @@ linear layers in one product, the reference codes' activation and initialisation
 device and one for feature vectors on the CPU (their docstrings say why there are two).
 """
 
-from noisy_agents.nn.compute import DEVICES, FRAME_DTYPES, PRECISIONS, autocast
+from noisy_agents.nn.compute import DEVICES, FRAME_DTYPES, PRECISIONS, autocast, select_device
 from noisy_agents.nn.layers import (
     ConvEncoder,
     EnsembleLinear,
@@ -36,4 +36,5 @@ __all__ = [
     "conv_input",
     "glorot_init_",
     "orthogonal_init_",
+    "select_device",
 ]

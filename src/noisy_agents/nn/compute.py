@@ -8,8 +8,23 @@ from contextlib import AbstractContextManager
 
 import torch
 
+from noisy_agents.errors import UserError
+
 #: What ``--device`` takes: ``auto`` is CUDA where torch sees a GPU, else the CPU.
 DEVICES = ("auto", "cpu", "cuda")
+
+
+def select_device(name: str) -> torch.device:
+    """The torch device of a :data:`DEVICES` name: ``auto`` is CUDA when available; ``cuda``
+    without a GPU raises :class:`UserError`."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise UserError(
+            "--device cuda was asked for but torch sees no CUDA device; use --device cpu"
+        )
+    return torch.device(name)
+
 
 #: The dtype a network under :func:`autocast` reads its frames in, by precision (None: torch's
 #: default float dtype); frames already in it need no cast in every minibatch.

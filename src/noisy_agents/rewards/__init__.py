@@ -8,7 +8,6 @@ from noisy_agents.rewards import (  # noqa: F401
     icm,
     random_features,
     rnd,
-    sound_regression,
 )
 from noisy_agents.rewards.base import EnvSpec, IntrinsicReward, NoIntrinsicReward, Transitions
 from noisy_agents.rewards.random_rollouts import random_transitions

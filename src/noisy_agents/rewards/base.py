@@ -157,6 +157,13 @@ class IntrinsicReward(ABC):
         self.seed = seed
         self.options = self.Options.parse(getattr(self, "name", type(self).__name__), options)
 
+    @classmethod
+    def saved_options(cls, options: dict[str, Any]) -> dict[str, Any]:
+        """A saved run's options (its ``config.json``) as this version of the method takes them:
+        a method whose options changed maps an older run's here, so that it resumes and
+        reports. The base has nothing to map."""
+        return options
+
     @abstractmethod
     def compute(self, batch: Transitions) -> torch.Tensor:
         """Intrinsic reward of each transition, float32 ``(N,)`` on the CPU."""

@@ -53,11 +53,13 @@ def reward_class(name: str) -> type[IntrinsicReward]:
 
 
 def make_reward(
-    name: str, spec: EnvSpec, device: torch.device, seed: int = 0, **options: Any
+    name: str, spec: EnvSpec, device: str | torch.device, seed: int = 0, **options: Any
 ) -> IntrinsicReward:
-    """Build method ``name``; ``options`` must be among :func:`reward_options` of it."""
+    """Build method ``name`` on ``device`` (``"cpu"``, ``"cuda:0"`` or a ``torch.device``);
+    ``options`` must be among :func:`reward_options` of it."""
     check_reward_options(name, options)
-    return reward_class(name)(spec, device, seed, **options)
+    # Modules read ``device.type`` (autocast, generators), which a string lacks.
+    return reward_class(name)(spec, torch.device(device), seed, **options)
 
 
 def check_reward_options(name: str, options: dict[str, Any]) -> None:
