@@ -4,6 +4,7 @@ process: checkpoints, TensorBoard after resume, locks, env workers, half-written
 from __future__ import annotations
 
 import json
+import multiprocessing
 import re
 import resource
 import shutil
@@ -17,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from rollouts import tiny_config, train
+from rollouts import StatelessReward, tiny_config, train
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from noisy_agents.agent.trainer import Trainer
@@ -26,6 +27,7 @@ from noisy_agents.config import TrainConfig
 from noisy_agents.envs import replay
 from noisy_agents.errors import UserError
 from noisy_agents.recording import write_video
+from noisy_agents.rewards import REWARDS, register
 from noisy_agents.runs import CsvLog, RunDirectory
 
 SMALL = ["--env", "Pong", "--num-envs", "2", "--rollout-steps", "32", "--no-progress"]
@@ -71,6 +73,52 @@ def test_bad_train_input_is_one_error_line_and_creates_nothing(
     assert main(["train", *SMALL, "--run-dir", str(run_dir), *flags]) == 2
     assert message in error_line()
     assert not run_dir.exists()
+
+
+@pytest.fixture
+def unbuildable_reward():
+    """A method whose module refuses the env only when it is built, after the envs start."""
+
+    @register("test-unbuildable")
+    class UnbuildableReward(StatelessReward):
+        """Refuses every env."""
+
+        def __init__(self, spec, device, seed=0, **options):
+            raise UserError("test-unbuildable refuses this env")
+
+        def compute(self, batch):
+            return torch.zeros(len(batch))
+
+    yield "test-unbuildable"
+    del REWARDS["test-unbuildable"]
+
+
+def test_a_run_whose_method_fails_to_build_leaves_no_directory_worker_or_lock(
+    tmp_path, error_line, unbuildable_reward
+):
+    run_dir = tmp_path / "run"
+    flags = ["--method", unbuildable_reward, "--vectorization", "async", "--run-dir", str(run_dir)]
+    assert main(["train", *SMALL, *flags]) == 2
+    assert "test-unbuildable refuses this env" in error_line()
+    assert not run_dir.exists()
+    assert multiprocessing.active_children() == []  # the async envs' workers were closed
+    # The same failure inside a directory that holds other things: only the run's files go.
+    (tmp_path / "shared").mkdir()
+    config = tiny_config(
+        tmp_path,
+        method=unbuildable_reward,
+        vectorization="async",
+        run_dir=str(tmp_path / "shared"),
+    )
+    run = RunDirectory.create(config.run_dir, config)
+    (run.events / "notes.txt").write_text("mine")
+    with pytest.raises(UserError) as failure:  # its traceback keeps the trainer alive:
+        Trainer(config, run)  # what it took is released by it, not by the garbage collector
+    assert multiprocessing.active_children() == []
+    run.discard()
+    assert sorted(p.name for p in run.path.rglob("*")) == ["events", "notes.txt"]
+    with RunDirectory(run.path).lock():  # the failed trainer let go of it
+        assert failure.value
 
 
 def test_run_directories_that_cannot_hold_a_run(tmp_path, capsys, error_line):

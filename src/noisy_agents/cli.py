@@ -181,21 +181,25 @@ def method_options_help(method: str) -> str:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from noisy_agents.agent.trainer import Trainer, preflight
+    from noisy_agents.agent.trainer import Trainer
     from noisy_agents.runs import RunDirectory
 
     if args.help_options:
         print(method_options_help(args.method or TrainConfig.method))
         return 0
     config = config_from_args(args)
-    preflight(config)
+    run = RunDirectory.create(config.run_dir, config)
+    try:
+        trainer = Trainer(config, run)
+    except UserError:
+        run.discard()  # an env or method that does not build leaves no run behind
+        raise
     note = config.steps_note()
     if note:
         print(f"note: {note}", file=sys.stderr)
-    run = RunDirectory.create(config.run_dir, config)
     print(f"run directory: {run.path}")
     # A run stopped before its first checkpoint leaves a directory this command starts afresh.
-    Trainer(config, run).train()
+    trainer.train()
     print(run_summary(run.path))
     return 0
 

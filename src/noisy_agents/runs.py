@@ -14,6 +14,7 @@ Layout::
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import fcntl
 import io
@@ -129,7 +130,10 @@ class RunDirectory:
     @classmethod
     def create(cls, path: str | Path, config: TrainConfig) -> RunDirectory:
         """A new run directory at ``path``: a new or empty directory, or the directory of a run
-        that stopped before its first checkpoint (a failed start, which it starts afresh)."""
+        that stopped before its first checkpoint (a failed start, which it starts afresh).
+        ``config`` is validated first: a config that cannot run gets no directory."""
+        config.validate()
+        resolved = config.resolved()
         run = cls(path)
         if run.path.exists() and not run.path.is_dir():
             raise UserError(f"--run-dir {run.path} is a file; choose a directory")
@@ -148,10 +152,19 @@ class RunDirectory:
                 directory.mkdir(parents=True, exist_ok=True)
             for log in (run.path / "metrics.csv", run.path / "episodes.csv", run.provenance_path):
                 log.unlink(missing_ok=True)  # a failed start's partial files
-            config.resolved().save(run.config_path)
+            resolved.save(run.config_path)
         except OSError as exc:
             raise UserError(f"cannot write the run directory {run.path}: {exc.strerror}") from None
         return run
+
+    def discard(self) -> None:
+        """Undo :meth:`create` for a run that could not start (its env or method failed to
+        build): the files a run writes go, then each of its directories that is left empty."""
+        for name in ("config.json", "metrics.csv", "episodes.csv", PROVENANCE_FILE, LOCK_FILE):
+            (self.path / name).unlink(missing_ok=True)
+        for directory in (self.checkpoints, self.events, self.tensorboard, self.path):
+            with contextlib.suppress(OSError):  # not empty: something else lives there
+                directory.rmdir()
 
     def lock(self) -> Any:
         """Hold this run directory for the calling process (an open file with an exclusive

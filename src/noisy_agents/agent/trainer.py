@@ -18,6 +18,7 @@ import math
 import time
 import warnings
 from collections import deque
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
@@ -42,7 +43,7 @@ from noisy_agents.agent.ppo import PPOSettings, ValueStream, explained_variance,
 from noisy_agents.agent.rollout import Rollout
 from noisy_agents.allocator import keep_freed_memory
 from noisy_agents.config import TrainConfig
-from noisy_agents.envs import available_cores, env_seeds, make, make_single_env
+from noisy_agents.envs import available_cores, env_seeds, make
 from noisy_agents.errors import UserError
 from noisy_agents.nn import FRAME_DTYPES, select_device
 from noisy_agents.provenance import resume_record, run_provenance
@@ -55,20 +56,6 @@ from noisy_agents.tracking import WandbTracker, make_tracker
 RETURN_WINDOW = 20
 #: Clips of a rollout that go to TensorBoard's audio tab at each periodic checkpoint.
 TB_CLIPS = 3
-
-
-def preflight(config: TrainConfig) -> None:
-    """Everything a run needs, checked before anything is created or started: the config's
-    values, the device, the env and its options (one env is built and closed), the method and
-    its options (built once on the CPU and dropped). Raises :class:`UserError`."""
-    config.validate()
-    select_device(config.device)
-    env = make_single_env(config.env, **config.env_options)
-    try:
-        spec = EnvSpec.of(env)
-    finally:
-        env.close()
-    make_reward(config.method, spec, torch.device("cpu"), config.seed, **config.reward_options)
 
 
 def value_streams(config: TrainConfig) -> tuple[ValueStream, ...]:
@@ -109,30 +96,37 @@ class Trainer:
         config.validate()
         self.config = config = config.resolved()
         self.run = run
-        self._lock = run.lock()
-        self.device = select_device(config.device)
-        cores = config.torch_threads or available_cores()
-        torch.set_num_threads(cores)
-        keep_freed_memory()
-        self._warn_about_slow_settings(cores)
-        seed_everything(config.seed)
+        # A trainer that fails to start (a bad env or option, another process on the run)
+        # leaves no env workers and no lock behind.
+        with ExitStack() as on_failure:
+            self._lock = run.lock()
+            on_failure.callback(self._lock.close)
+            self.device = select_device(config.device)
+            cores = config.torch_threads or available_cores()
+            torch.set_num_threads(cores)
+            keep_freed_memory()
+            self._warn_about_slow_settings(cores)
+            seed_everything(config.seed)
 
-        self.envs = (
-            envs
-            if envs is not None
-            else make(
-                config.env,
-                config.num_envs,
-                config.seed,
-                vectorization=config.vectorization,
-                num_shards=cores if config.vectorization == "shards" else None,
-                **config.env_options,
+            self.envs = (
+                envs
+                if envs is not None
+                else make(
+                    config.env,
+                    config.num_envs,
+                    config.seed,
+                    vectorization=config.vectorization,
+                    num_shards=cores if config.vectorization == "shards" else None,
+                    **config.env_options,
+                )
             )
-        )
-        self.spec = EnvSpec.of(self.envs)
-        module = make_reward(
-            config.method, self.spec, self.device, config.seed, **config.reward_options
-        )
+            if envs is None:
+                on_failure.callback(self.envs.close)
+            self.spec = EnvSpec.of(self.envs)
+            module = make_reward(
+                config.method, self.spec, self.device, config.seed, **config.reward_options
+            )
+            on_failure.pop_all()  # built: train() or close() releases them
         self.rewards = IntrinsicRewardPipeline(module, config.num_envs, config.gamma)
         self.streams = value_streams(config)
         #: ``random``: uniform actions throughout, and no PPO update.
