@@ -105,7 +105,6 @@ def train_record(root: Path, runs: list[tuple[str, str, int, dict]]) -> Path:
         train(
             tiny_config(root, env=env, method=method, seed=seed, run_dir=str(run_dir), **overrides)
         )
-        (run_dir / DONE_MARKER).write_text("")
     (sweep / "sweep.json").write_text(json.dumps({"name": "tiny", "metric": "mean"}))
     return root
 
@@ -122,6 +121,7 @@ def record(tmp_path_factory) -> Path:
     ])  # fmt: skip
     unfinished = root / "tiny" / "Frostbite" / "random" / "seed2"
     train(tiny_config(root, method="random", seed=2, run_dir=str(unfinished), **short))
+    (unfinished / DONE_MARKER).unlink()  # as a run still training has none
     return root
 
 
