@@ -28,7 +28,7 @@ from noisy_agents.envs import replay
 from noisy_agents.errors import UserError
 from noisy_agents.recording import write_video
 from noisy_agents.rewards import REWARDS, register
-from noisy_agents.runs import CsvLog, RunDirectory
+from noisy_agents.runs import LOCK_FILE, CsvLog, RunDirectory
 
 SMALL = ["--env", "Pong", "--num-envs", "2", "--rollout-steps", "32", "--no-progress"]
 
@@ -252,6 +252,8 @@ def test_two_writers_on_one_run_directory_are_refused(tmp_path):
     try:
         with pytest.raises(UserError, match="is being written by process"):
             Trainer(config, run)
+        run.discard()  # what train does when its trainer fails: not to another process's run
+        assert run.config_path.exists() and (run.path / LOCK_FILE).exists()
     finally:
         held.close()
     Trainer(config, run).train()  # free again

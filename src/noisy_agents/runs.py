@@ -159,9 +159,15 @@ class RunDirectory:
 
     def discard(self) -> None:
         """Undo :meth:`create` for a run that could not start (its env or method failed to
-        build): the files a run writes go, then each of its directories that is left empty."""
-        for name in ("config.json", "metrics.csv", "episodes.csv", PROVENANCE_FILE, LOCK_FILE):
-            (self.path / name).unlink(missing_ok=True)
+        build): the files a run writes go, then each of its directories that is left empty.
+        A directory another process holds (:meth:`lock`) is that process's run: it stays."""
+        try:
+            held = self.lock()
+        except UserError:
+            return
+        with held:
+            for name in ("config.json", "metrics.csv", "episodes.csv", PROVENANCE_FILE, LOCK_FILE):
+                (self.path / name).unlink(missing_ok=True)
         for directory in (self.checkpoints, self.events, self.tensorboard, self.path):
             with contextlib.suppress(OSError):  # not empty: something else lives there
                 directory.rmdir()
