@@ -254,6 +254,8 @@ def test_two_writers_on_one_run_directory_are_refused(tmp_path):
             Trainer(config, run)
         run.discard()  # what train does when its trainer fails: not to another process's run
         assert run.config_path.exists() and (run.path / LOCK_FILE).exists()
+        with pytest.raises(UserError, match="is being written by process"):
+            RunDirectory.create(config.run_dir, config)  # a failed start being started again
     finally:
         held.close()
     Trainer(config, run).train()  # free again

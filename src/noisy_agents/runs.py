@@ -150,9 +150,12 @@ class RunDirectory:
         try:
             for directory in (run.path, run.checkpoints, run.events, run.tensorboard):
                 directory.mkdir(parents=True, exist_ok=True)
-            for log in (run.path / "metrics.csv", run.path / "episodes.csv", run.provenance_path):
-                log.unlink(missing_ok=True)  # a failed start's partial files
-            resolved.save(run.config_path)
+            # A failed start another process is starting again right now is its run, not ours.
+            with run.lock():
+                for log in (run.path / "metrics.csv", run.path / "episodes.csv"):
+                    log.unlink(missing_ok=True)  # a failed start's partial files
+                run.provenance_path.unlink(missing_ok=True)
+                resolved.save(run.config_path)
         except OSError as exc:
             raise UserError(f"cannot write the run directory {run.path}: {exc.strerror}") from None
         return run
