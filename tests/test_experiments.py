@@ -361,7 +361,7 @@ PROVENANCE = {
 INEXACT = {
     "update": 2, "global_step": 200, "exact": False,
     "reason": "env(s) 0 replayed to other observations",
-    "git_commit": "b" * 40, "git_dirty": False, "time": "t",
+    "git_commit": "b" * 40, "git_dirty": False, "cpu": "another CPU", "time": "t",
 }  # fmt: skip
 
 
@@ -458,6 +458,8 @@ def test_report_statistics_random_rows_provenance_and_billiard_contacts(tmp_path
     line = next(line for line in hand.splitlines() if line.startswith("Provenance:"))
     assert line.startswith("Provenance: 26 of 27 runs: more than one commit: aaaaaaa (26 runs), "
                            "bbbbbbb (1 run); resumed under another commit: 1 run "
+                           "(Frostbite/aep/seed2); more than one CPU model: a CPU (26 runs), "
+                           "another CPU (1 run); resumed on another CPU: 1 run "
                            "(Frostbite/aep/seed2); uncommitted changes in 1 run "
                            "(Pong/icm/seed1); inexact resumes (fresh episodes): "
                            "Frostbite/aep/seed2 at step 200 (env(s) 0 replayed to other "

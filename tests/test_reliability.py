@@ -348,6 +348,7 @@ def test_a_resumed_run_is_the_run_it_would_have_been(
     assert_same_run(straight, resumed)
     (resume,) = resumed.provenance()["resumes"]
     assert resume["exact"] and resume["reason"] is None
+    assert resume["cpu"] == resumed.provenance()["cpu"]  # this machine's, as at the start
     assert (resume["update"], resume["global_step"]) == (resume_at, resume_at * 64)
 
 

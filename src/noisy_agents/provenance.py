@@ -113,7 +113,7 @@ def run_provenance(config: TrainConfig, device: torch.device, warmup_steps: int)
 
 def resume_record(update: int, global_step: int, inexact_reason: str | None) -> dict[str, Any]:
     """One entry of ``provenance.json``'s ``resumes``: where the run resumed, whether its
-    episodes were replayed exactly (else why not), and the code that resumed it."""
+    episodes were replayed exactly (else why not), and the code and machine that resumed it."""
     commit, dirty = git_version()
     return {
         "update": update,
@@ -122,6 +122,7 @@ def resume_record(update: int, global_step: int, inexact_reason: str | None) -> 
         "reason": inexact_reason,
         "git_commit": commit,
         "git_dirty": dirty,
+        "cpu": cpu_model(),
         "hostname": platform.node(),
         "ray_node_id": ray_node_id(),
         "time": now(),

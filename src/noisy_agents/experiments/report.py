@@ -453,8 +453,8 @@ def _counters_table(
 
 
 def _provenance(runs: Iterable[RunData]) -> str:
-    """One line on what trained ``runs``: their commits, uncommitted changes, inexact resumes,
-    library or precision differences, and the runs that record none."""
+    """One line on what trained ``runs``: their commits and CPU models, uncommitted changes,
+    inexact resumes, library or precision differences, and the runs that record none."""
     runs = list(runs)
     recorded = [run for run in runs if run.provenance is not None]
     missing = [run.name for run in runs if run.provenance is None]
@@ -464,7 +464,8 @@ def _provenance(runs: Iterable[RunData]) -> str:
             "it): their code versions and resumes are unknown."
         )
     commits: Counter[str] = Counter()
-    spanning, dirty, inexact = [], [], []
+    cpus: Counter[str] = Counter()
+    spanning, other_cpu, dirty, inexact = [], [], [], []
     for run in recorded:
         provenance: dict[str, Any] = run.provenance or {}
         resumes = list(provenance.get("resumes") or [])
@@ -474,6 +475,11 @@ def _provenance(runs: Iterable[RunData]) -> str:
         commits.update(own)
         if len(own) > 1:
             spanning.append(run.name)
+        # Resumes written before they recorded their CPU say nothing about it.
+        own_cpus = list(dict.fromkeys(s["cpu"] for s in segments if s.get("cpu")))
+        cpus.update(own_cpus)
+        if len(own_cpus) > 1:
+            other_cpu.append(run.name)
         if any(s.get("git_dirty") for s in segments):
             dirty.append(run.name)
         inexact += [
@@ -492,6 +498,15 @@ def _provenance(runs: Iterable[RunData]) -> str:
         )
     if spanning:
         parts.append(f"resumed under another commit: {_names(spanning)}")
+    if len(cpus) > 1:
+        # oneDNN picks other float32 kernels on other CPUs (AVX-512 or AVX2): results differ in
+        # the last bits, and the runs are not bit-reproducible on one machine.
+        parts.append(
+            "more than one CPU model: "
+            + ", ".join(f"{c} ({_runs(n)})" for c, n in sorted(cpus.items()))
+        )
+    if other_cpu:
+        parts.append(f"resumed on another CPU: {_names(other_cpu)}")
     parts.append(f"uncommitted changes in {_names(dirty)}" if dirty else "clean")
     parts.append(
         f"inexact resumes (fresh episodes): {'; '.join(inexact)}" if inexact else
