@@ -25,14 +25,14 @@ from torch.distributions import Categorical
 
 from noisy_agents.envs import env_seeds, make
 from noisy_agents.rewards import EnvSpec, make_reward
-from noisy_agents.rewards.pipeline import IntrinsicRewardPipeline
+from noisy_agents.rewards.pipeline import IntrinsicRewardPipeline, require_policy_learning
 from noisy_agents.rewards.recorder import TransitionRecorder, concatenate
 
 
 @dataclass
 class Args:
     env: str = "Frostbite"  # an Atari game as the paper writes it, or Billiard
-    method: str = "aep"  # any name of noisy_agents.rewards.REWARDS but ppo
+    method: str = "aep"  # a registry name but ppo, random or aep-random-collection
     seed: int = 0
     total_timesteps: int = 30_720
     num_envs: int = 8
@@ -99,6 +99,7 @@ def main(args: Args) -> dict[str, float]:
     envs = make(args.env, num_envs=args.num_envs, seed=args.seed)
     spec = EnvSpec.of(envs)  # image shape, actions, samples per clip, sample rate
     module = make_reward(args.method, spec, torch.device("cpu"), args.seed)
+    require_policy_learning(module, "this example")
     intrinsic = IntrinsicRewardPipeline(module, args.num_envs, args.gamma)
     agent = Agent(spec.num_actions)
     optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)

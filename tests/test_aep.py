@@ -207,15 +207,16 @@ def test_a_bfloat16_classifier_rewards_as_a_float32_one_does(frostbite_batches):
     assert not torch.equal(*rewards)
 
 
-def test_random_collection_asks_for_random_actions_only_in_phase_one():
+def test_random_collection_acts_at_random_in_phase_one_only_and_warms_up_nothing():
     rng = np.random.default_rng(2)
     module = make_reward("aep-random-collection", SPEC, CPU, seed=0, collect_steps=128)
-    assert module.random_actions
+    assert module.acting_randomly and not module.random_actions
     batch = synthetic_batch(rng)
     module.compute(batch)
     module.update(batch)
-    assert module.metrics()["phase"] == PREDICT and not module.random_actions
-    assert not make_reward("aep", SPEC, CPU).random_actions
+    assert module.metrics()["phase"] == PREDICT and not module.acting_randomly
+    aep = make_reward("aep", SPEC, CPU)
+    assert not aep.acting_randomly and not aep.random_actions
 
 
 class SilentRoom(TinyHearingEnv):
@@ -244,8 +245,7 @@ def test_aep_refuses_to_go_on_deaf_after_a_silent_phase_one(tmp_path, method):
     with pytest.raises(DeafPhaseError, match=r"heard 1 distinct sound\(s\) in its 128 phase-1"):
         Trainer(config, run, envs=envs).train()
     assert issubclass(DeafPhaseError, UserError)  # the command line prints it as one line
-    if method != "aep-random-collection":  # its phase 1 is the warm-up, before any update
-        assert int(run.load_checkpoint()["update"]) == 1  # the update before the switch
+    assert int(run.load_checkpoint()["update"]) == 1  # the update before the switch
 
 
 def test_a_phase_one_that_hears_two_sounds_goes_on():

@@ -30,7 +30,7 @@ from noisy_agents.experiments.aggregate import (
 )
 from noisy_agents.experiments.plots import plot_runs
 from noisy_agents.experiments.report import write_report
-from noisy_agents.experiments.spec import preset_config, preset_files
+from noisy_agents.experiments.spec import preset_config, preset_files, reusable_run
 from noisy_agents.experiments.sweep import ERROR_FILE, run_sweep, train_run
 from noisy_agents.runs import DONE_MARKER, RunDirectory
 
@@ -242,6 +242,36 @@ def test_sweep_on_ray_reruns_only_what_is_unfinished(sweep_dir, monkeypatch):
     summary = run_sweep(sweep, sweep_dir)
     assert [result.status for result in summary.results] == ["skipped", "skipped"]
     assert json.loads((sweep_dir / "sweep.json").read_text())["name"] == "test"
+
+
+def test_a_sweep_reuses_another_sweeps_finished_runs_of_the_same_config(sweep_dir, monkeypatch):
+    """``reuse`` reads a sibling sweep's finished run of the same config instead of training
+    it; ``--methods`` trains one wave and leaves the rest; neither starts Ray here."""
+    import noisy_agents.experiments.sweep as sweep_module
+
+    monkeypatch.setattr(sweep_module, "_connect", lambda *args: pytest.fail("started Ray"))
+    document = good_document()
+    del document["methods_train"]
+    document.update(name="wider", methods=["ppo", "aep"], reuse=[sweep_dir.name])
+    sweep = load_sweep(str(write_sweep(sweep_dir.parent / "wider.yaml", document)))
+    summary = run_sweep(sweep, sweep_dir.parent / "wider", methods=["ppo"])
+    statuses = [(result.name, result.status) for result in summary.results]
+    assert statuses == [("Pong/ppo/seed0", "reused"), ("Pong/ppo/seed1", "reused"),
+                        ("Pong/aep/seed0", "left"), ("Pong/aep/seed1", "left")]  # fmt: skip
+    assert "2 reused (another sweep's), 2 left (other methods)" in summary.table()
+    info = json.loads((sweep_dir.parent / "wider" / "sweep.json").read_text())
+    assert info["reused"] == {
+        f"Pong/ppo/seed{k}": f"../{sweep_dir.name}/Pong/ppo/seed{k}" for k in (0, 1)
+    }
+    report = write_report(sweep_dir.parent / "wider", sweep_dir.parent / "wider.md").read_text()
+    assert "2 runs in `wider/`" in report and "| ppo |" in report
+
+    # Another config is another experiment: nothing to reuse, the run would be trained.
+    document.update(name="longer", train={**document["train"], "steps": 512})
+    longer = load_sweep(str(write_sweep(sweep_dir.parent / "longer.yaml", document)))
+    assert reusable_run(sweep_dir.parent / "longer", longer, longer.runs[0]) is None
+    with pytest.raises(UserError, match="--methods: rnd not among the sweep's methods"):
+        run_sweep(longer, sweep_dir.parent / "longer", methods=["rnd"])
 
 
 def test_aggregation_plots_and_report_of_real_runs(sweep_dir, tmp_path):

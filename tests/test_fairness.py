@@ -180,33 +180,46 @@ def train_arm(tmp_path, env: str, method: str, options: dict, steps: int = 128) 
 @pytest.mark.parametrize("family", list(FAMILIES))
 def test_every_arm_of_a_family_makes_as_many_ppo_updates_as_plain_ppo(tmp_path, family):
     """Over one budget (128 steps: 2 rollouts of 64) every method makes plain PPO's 2 x 2
-    minibatch updates; a warm-up of random actions runs before step 0 and is not charged."""
+    minibatch updates; a warm-up of random actions runs before step 0 and is not charged.
+    ``aep-random-collection`` acts at random in its phase 1 (the first rollout), inside the
+    budget, and makes no update on it."""
     reference = train_arm(tmp_path, "Frostbite", "ppo", {})
     assert policy_steps(reference) == 2 * 2 and reference.warmup_steps == 0
     for method, options in FAMILIES[family].items():
         trainer = train_arm(tmp_path, "Frostbite", method, options)
-        assert policy_steps(trainer) == policy_steps(reference), method
+        random_phase_one = 2 if method == "aep-random-collection" else 0
+        assert policy_steps(trainer) == policy_steps(reference) - random_phase_one, method
         assert trainer.global_step == reference.global_step == 128, method
         rows = trainer.run.metrics_log().rows()
         assert [int(r["global_step"]) for r in rows] == [64, 128], method
-        # Phase 1 is AEP's own training, in its budget; its random-collection ablation and the
-        # baselines act at random before step 0.
-        warmup = 0 if family == "aep" and method != "aep-random-collection" else 64
+        # Phase 1 is the AEP family's own, in its budget; the baselines act at random before
+        # step 0.
+        warmup = 0 if family == "aep" else 64
         assert {int(r["warmup_steps"]) for r in rows} == {warmup}, method
         assert trainer.run.provenance()["warmup_steps"] == trainer.warmup_steps, method
 
 
 @pytest.mark.slow
-def test_aep_and_its_random_collection_ablation_cluster_the_same_number_of_clips(tmp_path):
-    """They differ only in who acts in phase 1: the same clips counted, the same PPO updates,
-    and phase 2 from the same number of clips (no patience ending one of them early)."""
+def test_aep_and_its_random_collection_ablation_start_phase_two_together(tmp_path):
+    """They differ only in who acts in phase 1: both spend it inside the budget, cluster the
+    same number of clips, switch to phase 2 at the same step and make the same phase-2 PPO
+    updates; the ablation's random phase 1 makes none."""
     options = {**TINY_AEP, "max_collected": 1_000}
-    aep = train_arm(tmp_path, "Frostbite", "aep", options)
-    ablation = train_arm(tmp_path, "Frostbite", "aep-random-collection", options)
-    assert aep.rewards.module.collected_steps == ablation.rewards.module.collected_steps == 64
-    assert aep.rewards.module.phase == ablation.rewards.module.phase == PREDICT
-    assert policy_steps(aep) == policy_steps(ablation) == 4
-    assert (aep.warmup_steps, ablation.warmup_steps) == (0, 64)
+    arms = {
+        method: train_arm(tmp_path, "Frostbite", method, options, steps=192)
+        for method in ("aep", "aep-random-collection")
+    }
+    for trainer in arms.values():
+        assert trainer.rewards.module.collected_steps == 64
+        assert trainer.rewards.module.phase == PREDICT
+        assert trainer.warmup_steps == 0
+        phases = [
+            (int(r["global_step"]), int(r["phase"])) for r in trainer.run.metrics_log().rows()
+        ]
+        assert phases == [(64, PREDICT), (128, PREDICT), (192, PREDICT)]  # after each update
+    # 2 minibatches a rollout: AEP updates on all 3 rollouts, the ablation on phase 2's 2.
+    assert policy_steps(arms["aep"]) == 6
+    assert policy_steps(arms["aep-random-collection"]) == 4
 
 
 @pytest.mark.slow

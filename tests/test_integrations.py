@@ -166,7 +166,11 @@ SMALL_OPTIONS = {
 }
 
 
-@pytest.mark.parametrize("method", sorted(m for m in REWARDS if m not in ("ppo", "random")))
+#: Methods whose agent acts at random in its own steps, with no policy update, and options.
+ACTING_RANDOMLY = {"random": {}, "aep-random-collection": TINY_AEP}
+
+
+@pytest.mark.parametrize("method", sorted(m for m in REWARDS if m not in ("ppo", *ACTING_RANDOMLY)))
 def test_every_method_runs_through_the_sb3_callback(method):
     options = SMALL_OPTIONS.get(method, {"init_steps": 32, "feature_dim": 32, "hidden_dim": 32})
     env = HearingVecEnv("Frostbite", num_envs=2, seed=0)
@@ -177,9 +181,17 @@ def test_every_method_runs_through_the_sb3_callback(method):
     env.close()
 
 
-def test_the_random_policy_reference_is_no_reward_for_sb3():
+@pytest.mark.parametrize("method", list(ACTING_RANDOMLY))
+def test_loops_whose_policy_always_learns_refuse_a_method_that_acts_at_random(method):
+    """SB3's PPO and a step-by-step loop cannot act at random in the agent's own steps."""
     env = HearingVecEnv("Frostbite", num_envs=2, seed=0)
     model = PPO("CnnPolicy", env, n_steps=16, batch_size=32, n_epochs=1, seed=0, device="cpu")
-    with pytest.raises(ValueError, match="'random' is the random-policy reference"):
-        model.learn(32, callback=IntrinsicRewardCallback("random"))
+    with pytest.raises(ValueError, match=f"'{method}' acts at random .* SB3's PPO cannot do"):
+        model.learn(
+            32, callback=IntrinsicRewardCallback(method, reward_options=ACTING_RANDOMLY[method])
+        )
     env.close()
+    envs = make("Frostbite", num_envs=2, seed=0)
+    with pytest.raises(ValueError, match=f"noisy-agents train --method {method}"):
+        IntrinsicRewardVectorWrapper(envs, method=method, reward_options=ACTING_RANDOMLY[method])
+    envs.close()

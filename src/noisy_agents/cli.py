@@ -279,7 +279,15 @@ def run_sweep(args: argparse.Namespace) -> int:
     from noisy_agents.experiments.sweep import run_sweep as run
 
     out = Path(args.out) if args.out else Path("runs") / sweep.name
-    summary = run(sweep, out, args.address, args.max_parallel, args.cpus_per_run, args.gpus_per_run)
+    summary = run(
+        sweep,
+        out,
+        args.address,
+        args.max_parallel,
+        args.cpus_per_run,
+        args.gpus_per_run,
+        methods=args.methods,
+    )
     print(summary.table())
     return 1 if summary.failed else 0
 
@@ -404,6 +412,9 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--max-parallel", type=positive_int, help="runs at a time")
     sweep.add_argument("--cpus-per-run", type=positive_int, default=1)
     sweep.add_argument("--gpus-per-run", type=float, default=0.0)
+    sweep.add_argument(
+        "--methods", nargs="+", metavar="M", help="train only these methods' runs (a wave)"
+    )
     sweep.set_defaults(run=run_sweep)
 
     plot = commands.add_parser("plot", help="learning curves of run directories (mean +- std)")

@@ -8,8 +8,10 @@ normalisation, its restart at a reward-stage change) is the
 vector wrapper use too.
 
 Before step 0 the reward module gets the random-action rollouts it asks for (a baseline's
-observation statistics, ``aep-random-collection``'s clips), never charged to ``--steps`` and
-never scored, so every arm makes the same PPO updates.
+observation statistics), never charged to ``--steps`` and never scored, so every arm makes the
+same PPO updates. A rollout the module asks to be acted at random (the random-policy reference,
+``aep-random-collection``'s phase 1) is the run's own: scored, inside the budget, and followed
+by no PPO update.
 """
 
 from __future__ import annotations
@@ -129,8 +131,6 @@ class Trainer:
             on_failure.pop_all()  # built: train() or close() releases them
         self.rewards = IntrinsicRewardPipeline(module, config.num_envs, config.gamma)
         self.streams = value_streams(config)
-        #: ``random``: uniform actions throughout, and no PPO update.
-        self.acts_randomly = not module.trains_policy
         self.policy = make_policy(config, self.spec.num_actions).to(self.device)
         # fused: one kernel per tensor instead of several; the same update rule.
         self.optimizer = torch.optim.Adam(
@@ -210,10 +210,9 @@ class Trainer:
                     fraction = 1.0 - self.update / config.num_updates
                     self.optimizer.param_groups[0]["lr"] = fraction * config.learning_rate
 
-                # 1. Collect a rollout.
-                episodes = self.collector.collect(
-                    rollout, None if self.acts_randomly else self.policy
-                )
+                # 1. Collect a rollout, with the policy or at random as the module asks.
+                acting_randomly = self.rewards.module.acting_randomly
+                episodes = self.collector.collect(rollout, None if acting_randomly else self.policy)
                 start_step = self.global_step
                 self.global_step += T * E
                 for episode in episodes:
@@ -225,9 +224,9 @@ class Trainer:
                 reward_losses = self.rewards.learn(batch)
                 module_metrics = self.rewards.module.metrics()
 
-                # 3. Advantages and PPO (the random-policy reference learns nothing).
+                # 3. Advantages and PPO, unless the rollout was acted at random.
                 losses: dict[str, float] = {}
-                if not self.acts_randomly:
+                if not acting_randomly:
                     losses = self._ppo(rollout, intrinsic)
                 self.update += 1
 

@@ -28,7 +28,7 @@ from noisy_agents.experiments.aggregate import (
     whole_run_scores,
 )
 from noisy_agents.experiments.plots import method_colours, plot_intervals, plot_loaded_runs
-from noisy_agents.experiments.spec import SWEEP_FILE, saved_info
+from noisy_agents.experiments.spec import SWEEP_FILE, reused_runs, saved_info
 from noisy_agents.experiments.statistics import (
     CONFIDENCE,
     RANDOM,
@@ -135,7 +135,7 @@ def _sweep_section(
     metric = metric or info.get("metric") or "mean"
     if metric not in METRICS:
         raise UserError(f"unknown metric '{metric}'; use one of {', '.join(METRICS)}")
-    runs = load_runs([sweep_dir], finished_only)
+    runs = load_runs([sweep_dir, *reused_runs(sweep_dir)], finished_only)
     curves = plot_loaded_runs(runs, out.with_name(f"{plot_stem}-curves.png"), "auto")
     intrinsic = plot_loaded_runs(runs, out.with_name(f"{plot_stem}-intrinsic.png"), "intrinsic")
 

@@ -12,9 +12,13 @@ Format (version 1)::
     train: {steps: 4000000, num_envs: 32, extrinsic: true}   # any TrainConfig key
     methods_train:            # per-method overrides of train
       ppo: {extrinsic: false}
+    reuse: [cpu-100k]         # sibling sweeps whose finished runs of the same config count here
 
 ``methods_train`` replaces ``train``'s values key by key; its ``reward_options`` and
-``env_options`` are merged into ``train``'s rather than replacing them.
+``env_options`` are merged into ``train``'s rather than replacing them. ``reuse`` names sweep
+directories beside this one (``<out>/../<name>``): a run of this grid that one of them has
+finished, with the same config, is read from there instead of trained again
+(:func:`reusable_run`).
 
 The shipped presets (``presets/*.yaml``) are also the presets of a single run,
 ``noisy-agents train --preset NAME`` (:func:`preset_config`).
@@ -49,6 +53,7 @@ TOP_KEYS = (
     "train",
     "methods_train",
     "metric",
+    "reuse",
 )
 #: Keys a sweep sets itself: the grid gives env, method and seed; the sweep's directory gives
 #: run_dir; run_sweep gives progress and torch_threads (from cpus_per_run).
@@ -83,13 +88,16 @@ class Sweep:
     metric: str
     runs: tuple[RunSpec, ...]
     source: str  #: the file it was read from
+    #: Sweep directories beside this one whose finished runs of the same config count here.
+    reuse: tuple[str, ...] = ()
 
     def total_steps(self) -> int:
         """Agent steps of all the sweep's runs together."""
         return sum(run.config.steps for run in self.runs)
 
-    def save(self, out_dir: Path) -> None:
-        """Record what the sweep is (name, metric, runs) in ``out_dir/sweep.json``."""
+    def save(self, out_dir: Path, reused: dict[str, str] | None = None) -> None:
+        """Record what the sweep is (name, metric, runs) in ``out_dir/sweep.json``; ``reused``:
+        run name -> where its finished run is, relative to ``out_dir``."""
         out_dir.mkdir(parents=True, exist_ok=True)
         info = {
             "name": self.name,
@@ -97,6 +105,7 @@ class Sweep:
             "metric": self.metric,
             "source": self.source,
             "runs": [run.name for run in self.runs],
+            **({"reused": reused} if reused else {}),
         }
         (out_dir / SWEEP_FILE).write_text(json.dumps(info, indent=2) + "\n")
 
@@ -111,6 +120,30 @@ def saved_info(sweep_dir: Path) -> dict[str, Any]:
         return json.loads(path.read_text())
     except json.JSONDecodeError:
         raise UserError(f"{path} is not valid JSON; delete it or rerun the sweep") from None
+
+
+def reusable_run(out_dir: Path, sweep: Sweep, run: RunSpec) -> Path | None:
+    """Where a sweep of ``sweep.reuse`` beside ``out_dir`` holds ``run`` finished, with the same
+    config (runtime keys aside), if one does; ``None`` otherwise."""
+    from noisy_agents.runs import RunDirectory
+
+    for name in sweep.reuse:
+        other = RunDirectory(out_dir.parent / name / run.name)
+        if other.finished_steps() is None:
+            continue
+        try:
+            same = not run.config.differences(other.config())
+        except UserError:  # unreadable config: not this run
+            same = False
+        if same:
+            return other.path
+    return None
+
+
+def reused_runs(sweep_dir: Path) -> list[Path]:
+    """The run directories that ``sweep_dir``'s sweep read from other sweeps (``sweep.json``'s
+    ``reused``)."""
+    return [sweep_dir / path for path in saved_info(sweep_dir).get("reused", {}).values()]
 
 
 def preset_files() -> dict[str, Path]:
@@ -247,7 +280,11 @@ def parse_sweep(document: Any, source: str, default_name: str) -> Sweep:
                 runs.append(RunSpec(f"{env_directory(env)}/{method}/seed{seed}", config))
     name = document.get("name", default_name)
     check_path_name(str(name), lambda message: fail("name", message))
-    return Sweep(str(name), str(document.get("description", "")), metric, tuple(runs), source)
+    reuse = _names(document, "reuse", fail) if "reuse" in document else []
+    if name in reuse:
+        raise fail("reuse", f"names the sweep itself ('{name}')")
+    description = str(document.get("description", ""))
+    return Sweep(str(name), description, metric, tuple(runs), source, tuple(reuse))
 
 
 def check_envs(sweep: Sweep) -> None:

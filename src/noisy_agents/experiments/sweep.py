@@ -1,7 +1,8 @@
 """Run a sweep on Ray: one task per (env, method, seed), resumable, with a live progress table.
 
 Each run lives in ``<out_dir>/<env>/<method>/seed<k>``. A run that finished holds a ``done`` marker
-and is skipped; one that stopped part-way resumes from its ``checkpoints/latest.pt``; one that
+and is skipped; one that a sweep named in ``reuse`` finished with the same config is read from
+there (``reused``); one that stopped part-way resumes from its ``checkpoints/latest.pt``; one that
 fails writes its traceback to ``error.txt`` and the others go on.
 
 On a cluster, a run whose worker or node dies is started again by Ray on a node that is left (at
@@ -28,7 +29,7 @@ import ray
 
 from noisy_agents.config import TrainConfig
 from noisy_agents.errors import UserError
-from noisy_agents.experiments.spec import RunSpec, Sweep
+from noisy_agents.experiments.spec import RunSpec, Sweep, reusable_run
 from noisy_agents.runs import RunDirectory, continue_run
 
 ERROR_FILE = "error.txt"
@@ -40,7 +41,8 @@ MAX_ATTEMPTS = 3
 
 @dataclass(frozen=True)
 class RunResult:
-    """How one run ended: ``done`` (trained now), ``skipped`` (finished before) or ``failed``."""
+    """How one run ended: ``done`` (trained now), ``skipped`` (finished before), ``reused``
+    (finished by a sweep of ``reuse``), ``left`` (not this call's methods) or ``failed``."""
 
     name: str
     status: str
@@ -75,11 +77,12 @@ class SweepSummary:
             lines.append(row.rstrip())
         counts = {
             status: sum(r.status == status for r in self.results)
-            for status in ("done", "skipped", "failed")
+            for status in ("done", "skipped", "reused", "left", "failed")
         }
         lines.append(
             f"{len(self.results)} runs: {counts['done']} done, {counts['skipped']} skipped "
-            f"(finished before), {counts['failed']} failed, in {_duration(self.seconds)}; "
+            f"(finished before), {counts['reused']} reused (another sweep's), {counts['left']} "
+            f"left (other methods), {counts['failed']} failed, in {_duration(self.seconds)}; "
             f"results in {self.out_dir}"
         )
         return "\n".join(lines)
@@ -182,6 +185,7 @@ def run_sweep(
     cpus_per_run: int = 1,
     gpus_per_run: float = 0,
     progress_every: float = 10.0,
+    methods: list[str] | None = None,
 ) -> SweepSummary:
     """Train every run of ``sweep`` under ``out_dir``, as Ray tasks, and return their results.
 
@@ -193,6 +197,7 @@ def run_sweep(
         cpus_per_run: CPUs reserved per run, and its torch threads.
         gpus_per_run: GPUs reserved per run (a fraction shares one GPU between runs).
         progress_every: seconds between progress tables.
+        methods: train only these methods' runs (a sweep in waves); the rest are ``left``.
 
     Finished runs are skipped and unfinished ones resumed, so rerunning a sweep after a crash or
     Ctrl-C continues it. A failed run is reported in the summary and does not stop the others.
@@ -203,23 +208,34 @@ def run_sweep(
         raise UserError(f"--gpus-per-run must be a finite number >= 0, got {gpus_per_run}")
     if max_parallel is not None and max_parallel < 1:
         raise UserError(f"--max-parallel must be at least 1, got {max_parallel}")
+    unknown = sorted(set(methods or []) - {spec.config.method for spec in sweep.runs})
+    if unknown:
+        raise UserError(f"--methods: {', '.join(unknown)} not among the sweep's methods")
     out_dir = out_dir.resolve()  # Ray workers need not share the driver's working directory
-    sweep.save(out_dir)
     start = time.perf_counter()
     results: dict[str, RunResult] = {}
+    reused: dict[str, str] = {}
     todo: list[RunSpec] = []
     for spec in sweep.runs:
-        run_dir = out_dir / spec.name
-        finished_steps = RunDirectory(run_dir).finished_steps()
+        finished_steps = RunDirectory(out_dir / spec.name).finished_steps()
+        other = reusable_run(out_dir, sweep, spec) if finished_steps is None else None
         if finished_steps is not None:
             results[spec.name] = RunResult(spec.name, "skipped", finished_steps, 0.0)
+        elif other is not None:
+            reused[spec.name] = os.path.relpath(other, out_dir)
+            steps = RunDirectory(other).finished_steps() or 0
+            results[spec.name] = RunResult(spec.name, "reused", steps, 0.0)
+        elif methods and spec.config.method not in methods:
+            results[spec.name] = RunResult(spec.name, "left", 0, 0.0)
         else:
             todo.append(spec)
+    sweep.save(out_dir, reused)
     # Seed by seed: a sweep stopped part-way has every arm at the same number of seeds.
     todo.sort(key=lambda spec: spec.config.seed)
     print(
         f"sweep {sweep.name}: {len(sweep.runs)} runs ({sweep.total_steps():,} agent steps), "
-        f"{len(results)} finished before, {len(todo)} to train, in {out_dir}",
+        f"{len(results) - len(reused)} finished before or left, {len(reused)} reused, "
+        f"{len(todo)} to train, in {out_dir}",
         flush=True,
     )
 
@@ -371,7 +387,8 @@ def _progress_table(
         rows.append(f"    {spec.name:<40} {step:>10,}/{spec.config.steps:<10,} {sps:>6.0f} steps/s")
     ended = list(results.values())
     head = (
-        f"[{_duration(elapsed):>7}] {sum(r.status != 'failed' for r in ended)} finished, "
+        f"[{_duration(elapsed):>7}] {sum(r.status not in ('failed', 'left') for r in ended)} "
+        "finished, "
         f"{len(running)} running, {sum(r.status == 'failed' for r in ended)} failed, "
         f"{queued} queued | {total_sps:.0f} steps/s"
     )

@@ -39,7 +39,11 @@ from typing_extensions import override
 
 from noisy_agents.envs import make
 from noisy_agents.rewards import EnvSpec, IntrinsicReward, Transitions, make_reward
-from noisy_agents.rewards.pipeline import IntrinsicRewardPipeline, clip_extrinsic
+from noisy_agents.rewards.pipeline import (
+    IntrinsicRewardPipeline,
+    clip_extrinsic,
+    require_policy_learning,
+)
 from noisy_agents.rewards.recorder import TransitionRecorder, concatenate
 
 
@@ -198,11 +202,7 @@ class IntrinsicRewardCallback(BaseCallback):
         module = make_reward(
             self.method, self._hearing.spec(), self.model.device, self.seed, **self.reward_options
         )
-        if not module.trains_policy:
-            raise ValueError(
-                f"'{self.method}' is the random-policy reference, not a reward: compare with "
-                "noisy-agents train --method random"
-            )
+        require_policy_learning(module, "SB3's PPO")
         self.rewards = IntrinsicRewardPipeline(module, env.num_envs, self.model.gamma)
         if self._pending_state is not None:
             self.rewards.load_state_dict(self._pending_state)

@@ -10,7 +10,11 @@ from gymnasium.vector import VectorEnv, VectorWrapper
 from typing_extensions import override
 
 from noisy_agents.rewards import EnvSpec, IntrinsicReward, Transitions, make_reward
-from noisy_agents.rewards.pipeline import IntrinsicRewardPipeline, clip_extrinsic
+from noisy_agents.rewards.pipeline import (
+    IntrinsicRewardPipeline,
+    clip_extrinsic,
+    require_policy_learning,
+)
 from noisy_agents.rewards.recorder import TransitionRecorder, concatenate
 
 
@@ -51,6 +55,7 @@ class IntrinsicRewardVectorWrapper(VectorWrapper):
         module = make_reward(
             method, EnvSpec.of(env), torch.device(device), seed, **dict(reward_options or {})
         )
+        require_policy_learning(module, "a step-by-step loop")
         self.rewards = IntrinsicRewardPipeline(module, env.num_envs, gamma)
         self.learn_every = learn_every
         self.int_coef = int_coef

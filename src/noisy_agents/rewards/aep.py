@@ -118,8 +118,8 @@ class AEPFamily(IntrinsicReward):
     # ------------------------------------------------------------------ the protocol
     @property
     @override
-    def random_actions(self) -> bool:
-        return self.collector.random_actions and self.phase == COLLECT
+    def acting_randomly(self) -> bool:
+        return self.collector.random_policy and self.phase == COLLECT
 
     @property
     @override
@@ -228,7 +228,8 @@ class AuditoryEventPrediction(AEPFamily):
 
 @register("aep-random-collection")
 class AEPRandomCollection(AEPFamily):
-    """Ablation: phase 1's clips collected by random actions (same budget), then AEP's phase 2."""
+    """Ablation: phase 1's clips collected by random actions inside the budget (no PPO update),
+    then AEP's phase 2 from the same step, with the same updates."""
 
     Options = AEPOptions
     phase_one = RandomCollector

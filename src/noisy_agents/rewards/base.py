@@ -9,9 +9,11 @@ and checkpoints ``module.state_dict()``. A loop that needs a reward every step m
 ``compute`` on each step's transitions and ``update`` on their concatenation every N steps
 (``noisy_agents.integrations.vector``); every module supports both. ``module.random_actions``
 asks for rollouts of uniformly random actions *before* training starts (a warm-up of
-statistics, or of clips), which every loop runs through
-:func:`~noisy_agents.rewards.random_rollouts.warm_up` and never charges to the agent's
-budget. Modelled on rllte's ``compute(samples)``, with our names.
+statistics), which every loop runs through
+:meth:`~noisy_agents.rewards.pipeline.IntrinsicRewardPipeline.warm_up` and never charges to the
+agent's budget; ``module.acting_randomly`` asks instead that the agent's own, scored steps be
+random actions with no PPO update (the random-policy reference, ``aep-random-collection``'s
+phase 1). Modelled on rllte's ``compute(samples)``, with our names.
 """
 
 from __future__ import annotations
@@ -178,6 +180,15 @@ class IntrinsicReward(ABC):
         warm-up: see :func:`~noisy_agents.rewards.random_rollouts.warm_up`); must become False
         after finitely many rollouts."""
         return False
+
+    @property
+    def acting_randomly(self) -> bool:
+        """True while the agent's own steps are uniformly random actions, inside the budget and
+        scored, with no PPO update on them: throughout for the random-policy reference
+        (``random``), in phase 1 for ``aep-random-collection``. Unlike :attr:`random_actions`,
+        these steps are the run's own. Loops that cannot act at random refuse such a module
+        (:func:`~noisy_agents.rewards.pipeline.require_policy_learning`)."""
+        return not self.trains_policy
 
     @property
     def reward_stage(self) -> int:

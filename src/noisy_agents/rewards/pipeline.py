@@ -45,6 +45,18 @@ def clip_extrinsic(rewards: torch.Tensor | np.ndarray) -> Any:
     return np.clip(rewards, -EXTRINSIC_CLIP, EXTRINSIC_CLIP)
 
 
+def require_policy_learning(module: IntrinsicReward, loop: str) -> None:
+    """Refuse, in a loop whose policy always acts and learns (SB3, a step-by-step loop), a
+    module whose first or only steps must be random actions with no PPO update
+    (:attr:`~noisy_agents.rewards.base.IntrinsicReward.acting_randomly`)."""
+    if module.acting_randomly:
+        raise ValueError(
+            f"'{module.name}' acts at random in the agent's own steps, with no policy update "
+            f"(the random-policy reference, or a random phase 1), which {loop} cannot do: "
+            f"train it with 'noisy-agents train --method {module.name}'"
+        )
+
+
 class IntrinsicRewardPipeline:
     """A reward module, its warm-up and its normalised rewards, for ``num_envs`` envs.
 

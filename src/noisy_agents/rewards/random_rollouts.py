@@ -1,9 +1,9 @@
 """Rollouts of uniformly random actions: a reward module's warm-up, or transitions to try one on.
 
-A module's warm-up (a baseline's observation statistics, ``aep-random-collection``'s clips) is
-made of these rollouts, run *before* a training loop's step 0 as the reference implementations
-(large-scale curiosity, RND, CleanRL's ``ppo_rnd_envpool.py``) do: never charged to the agent's
-budget, never scored, with no policy update during it
+A module's warm-up (a baseline's observation statistics) is made of these rollouts, run
+*before* a training loop's step 0 as the reference implementations (large-scale curiosity, RND,
+CleanRL's ``ppo_rnd_envpool.py``) do: never charged to the agent's budget, never scored, with
+no policy update during it
 (:meth:`~noisy_agents.rewards.pipeline.IntrinsicRewardPipeline.warm_up`).
 """
 

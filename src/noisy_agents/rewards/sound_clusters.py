@@ -7,8 +7,8 @@ cluster, otherwise it moves its nearest centre. A reservoir keeps a uniform samp
 for phase 2 to define its targets on.
 
 A :class:`Collector` holds the clusters: the policy acts and learns from their novelty (AEP's
-phase 1), or, as a :class:`RandomCollector`, uniformly random actions collect the clips before
-training starts (the ``aep-random-collection`` ablation).
+phase 1), or, as a :class:`RandomCollector`, uniformly random actions collect the clips in the
+agent's first steps, with no policy update (the ``aep-random-collection`` ablation).
 """
 
 from __future__ import annotations
@@ -177,8 +177,8 @@ class Collector:
     reward is its novelty (AEP's phase 1, and all of ``sound-novelty``)."""
 
     Options: ClassVar[type[CollectionOptions]] = CollectionOptions
-    #: Whether the clips are collected by uniformly random actions before training starts.
-    random_actions: ClassVar[bool] = False
+    #: Whether the agent acts uniformly at random (and learns nothing) while collecting.
+    random_policy: ClassVar[bool] = False
 
     def __init__(self, feature_names: list[str], options: CollectionOptions, seed: int) -> None:
         self.clusters = OnlineSoundClusters(
@@ -199,7 +199,8 @@ class Collector:
 
 
 class RandomCollector(Collector):
-    """Phase 1 by uniformly random actions before training starts, clustered as AEP clusters
-    them (the ``aep-random-collection`` ablation: the same clips counted, no PPO update)."""
+    """Phase 1 by uniformly random actions, inside the budget, clustered as AEP clusters them
+    (the ``aep-random-collection`` ablation: the same steps counted, no PPO update in phase 1,
+    phase 2 from the same step as AEP's)."""
 
-    random_actions = True
+    random_policy = True
