@@ -7,10 +7,12 @@ import dataclasses
 import json
 import math
 import re
+import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.stats
 import yaml
 
 from noisy_agents.agent.trainer import Trainer
@@ -31,6 +33,7 @@ from noisy_agents.experiments.aggregate import (
 from noisy_agents.experiments.plots import plot_runs
 from noisy_agents.experiments.report import write_report
 from noisy_agents.experiments.spec import preset_config, preset_files, reusable_run
+from noisy_agents.experiments.statistics import published_scores
 from noisy_agents.experiments.sweep import ERROR_FILE, run_sweep, train_run
 from noisy_agents.runs import DONE_MARKER, RunDirectory
 
@@ -357,7 +360,9 @@ def test_end_and_whole_run_scores_and_what_billiard_is_scored_on(tmp_path):
 
     (old_run,) = load_runs([tmp_path / "old"])
     assert score_columns([old_run]) == {"Billiard": "collisions"}  # made before contact kinds
-    assert final_score(old_run) == 6.0  # on collisions: the last episode
+    # On collisions, by steps: both episodes that ended at the last step (two envs ending
+    # together), not only the one logged last.
+    assert final_score(old_run) == 4.0
     steps, values = run_series(old_run, "collisions")
     # Moving average 4, 3, 4; the last of the two episodes that ended at step 20 stands.
     np.testing.assert_array_equal(steps, [10, 20])
@@ -402,9 +407,9 @@ def hand_episodes(env: str, score: float) -> list[tuple]:
         if env == "Billiard":
             counts = {"agent_object_contacts": value, **BILLIARD_OTHERS}
             # The sum first, as the trainer logs it; the report's table puts it last.
-            episodes.append((10 * index, 0.0, {"collisions": sum(counts.values()), **counts}))
+            episodes.append((10 * (index + 1), 0.0, {"collisions": sum(counts.values()), **counts}))
         else:
-            episodes.append((10 * index, value))
+            episodes.append((10 * (index + 1), value))
     return episodes
 
 
@@ -452,29 +457,41 @@ def test_report_statistics_random_rows_provenance_and_billiard_contacts(tmp_path
     report = write_report(root, tmp_path / "out" / "results.md").read_text()
     hand, old = section(report, "Sweep report: hand"), section(report, "Sweep report: old")
 
-    # Per game: mean [95% CI], sample std, both scores; bold only where the interval is above
-    # every other method's; random is a row, the last.
+    # Per game: mean [95% t-interval], the bootstrap interval, sample std, both scores; random
+    # is a row, the last. 3 seeds a side: the smallest permutation p is 0.1, nothing is called.
     frostbite = section(hand, "Frostbite")
-    assert "| aep | **11.0** [10.0, 12.0] | 1.0 | **6.0** [5.5, 6.6] |" in frostbite
+    assert (
+        "| aep | 11.0 [8.5, 13.5] | [10.0, 12.0] | 1.0 | 6.0 [4.7, 7.4] | 0.5 | 3 of 3 |"
+        in frostbite
+    )
     assert frostbite.index("| icm |") < frostbite.index("| random |")
+    assert "| icm | 1.00 [1.00, 1.00] | 0.10 | 0.60 | not separated |" in frostbite
     pong = section(hand, "Pong")
-    assert "| icm | 6.00 [5.00, 7.00] | 1.00 | 3.30 [2.75, 3.85] | 0.55 | 3 of 3 |" in pong
-    assert "**" not in pong  # aep and icm overlap: nobody in bold
-    assert "| icm | 0.22 [" in pong  # P(aep > icm) over seeds: 2 of 9 pairs (ties half)
-    assert "**AEP's 95% interval lies above every other method's in 2 of 3 games at the end " \
-           "(Billiard, Frostbite) and in 2 of 3 games over the whole run" in hand  # fmt: skip
+    assert "| icm | 6.00 [3.52, 8.48] | [5.00, 7.00] | 1.00 | 3.30 [1.93, 4.67] | 0.55 |" in pong
+    assert "**" not in pong
+    assert "| icm | 0.22 [0.00, 0.67] | 0.50 |" in pong  # P(aep > icm): 2 of 9 pairs
+    assert "**AEP is above every other method (Holm-adjusted permutation p < 0.05) in 0 of 3 " \
+           "games at the end and in 0 of 3 games over the whole run.**" in hand  # fmt: skip
+    # The family: aep against icm and random in 3 games (the end), 2 more pairs in `old`.
+    assert "The page's family of tests: 6 for the end and 8 for the whole run and 2 for the " \
+           "best" in report  # fmt: skip
 
-    # Across games: the IQM of random-normalised scores (random 0, the best method 1).
-    normalised = [(s - 1) / 6 for s in (6, 7, 8)] + [(s - 2) / 9 for s in (10, 11, 12)]
-    normalised += [s / 6 for s in (4, 5, 6)]
-    iqm = np.mean(sorted(normalised)[2:7])  # 9 runs: 2 cut from each end
+    # Across games: human-normalised by the published pairs; Billiard has none.
     across = section(hand, "Across games")
-    assert f"| aep | {iqm:.2f} [" in across and "| random | 0.00 [" in across
-    assert "Pong icm" in across  # Pong's 1 is icm's mean
+    assert "Left out of the aggregates: Billiard" in across
+    frostbite_pair, pong_pair = published_scores()["Frostbite"], published_scores()["Pong"]
+    normalised = [
+        (s - low) / (high - low)
+        for (low, high), scores in ((frostbite_pair, (10, 11, 12)), (pong_pair, (4, 5, 6)))
+        for s in scores
+    ]
+    iqm = scipy.stats.trim_mean(normalised, 0.25)
+    assert f"| aep | {iqm:.3f} [" in across
     assert f"| icm | {(1 + 1 + 2 / 9) / 3:.2f} [" in across  # P(aep > icm), mean over games
     assert "| random | 1.00 [1.00, 1.00] | 1.00 [1.00, 1.00] | 3 |" in across
-    assert "](results-hand-intervals.png)" in across
+    assert "](results-hand-intervals.png)" in across and "](results-hand-profiles.png)" in across
     assert (tmp_path / "out" / "results-hand-intervals.png").stat().st_size > 10_000
+    assert (tmp_path / "out" / "results-hand-profiles.png").stat().st_size > 10_000
 
     # Billiard: scored on agent-object contacts, every kind beside it.
     billiard = section(hand, "Billiard")
@@ -499,15 +516,48 @@ def test_report_statistics_random_rows_provenance_and_billiard_contacts(tmp_path
 
     # A sweep without random runs, made before contacts were counted by kind, metric max.
     assert "Provenance: all 8 runs: commit aaaaaaa, clean, no inexact resume." in old
-    assert "No `random` runs: scores are not normalised, and there is no IQM across games." in old
+    assert "Fewer than 2 games with published scores: no aggregate across games." in old
     old_billiard = section(old, "Billiard")
     assert "Scored on collisions per episode: these runs predate contacts" in old_billiard
-    assert "| method | best [95% CI] | best std | whole run [95% CI] |" in old
-    assert "| aep | **21.0** [20.0, 22.0] | 1.4 |" in old_billiard
+    assert "| method | best [95% t-CI] | best [95% bootstrap] | best std | whole run [95% " in old
+    assert "| aep | 21.0 [8.3, 33.7] | [20.0, 22.0] | 1.4 |" in old_billiard
     assert "Contacts per episode" not in old
 
     again = write_report(root, tmp_path / "again" / "results.md").read_text()
     assert again == report  # the bootstrap is seeded: the same report, byte for byte
+
+
+def test_a_gap_at_five_seeds_is_called_only_in_a_small_family(tmp_path):
+    """AEP above random in every pair of 5 seeds (p = 2/252): alone in its family it is called
+    above, in bold; beside 6 more such comparisons, Holm's correction calls none of them."""
+
+    def record(root: Path, games: list[str]) -> str:
+        for env in games:
+            for seed in range(5):
+                for method, score in (("aep", 10.0 + seed), ("random", float(seed))):
+                    episodes = [(50, score / 2), (100, score)]
+                    handwritten_run(root, env, method, seed, [(100, score, 1.0)], episodes)
+        (root / "sweep.json").write_text(json.dumps({"name": root.name, "metric": "mean"}))
+        return write_report(root, root.parent / f"{root.name}.md").read_text()
+
+    alone = record(tmp_path / "alone", ["Pong"])
+    assert "| aep | **12.0** [10.0, 14.0] |" in alone
+    assert "| random | 1.00 [1.00, 1.00] | 0.008 | 0.008 | above |" in alone  # a family of 1
+    assert "in 1 of 1 games at the end (Pong)" in alone
+    crowded = record(tmp_path / "crowded", ["Pong", "Breakout", "Boxing", "Freeway",
+                                             "Enduro", "Bowling", "Tennis"])  # fmt: skip
+    assert "| random | 1.00 [1.00, 1.00] | 0.008 | 0.056 | not separated |" in crowded  # 7 x p
+    assert "**" not in section(crowded, "Pong")
+
+
+def test_normalised_scores_do_not_move_when_a_method_leaves_the_table(tmp_path):
+    root = hand_sweeps(tmp_path / "results")
+    before = section(write_report(root / "hand", tmp_path / "a.md").read_text(), "Across games")
+    for run in (root / "hand").glob("*/icm"):
+        shutil.rmtree(run)
+    after = section(write_report(root / "hand", tmp_path / "b.md").read_text(), "Across games")
+    rows = [line for line in before.splitlines() if line.startswith(("| aep | 0", "| random | 0"))]
+    assert len(rows) == 2 and all(row in after for row in rows)
 
 
 def test_plots_of_handwritten_runs(tmp_path):

@@ -4,6 +4,7 @@ interquartile mean with a stratified bootstrap, the probability of improvement, 
 from __future__ import annotations
 
 import math
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -11,11 +12,16 @@ import scipy.stats
 
 from noisy_agents.experiments.statistics import (
     Estimate,
+    holm,
+    human_normalised,
     interquartile_mean,
     mean_over_seeds,
+    paper_games,
+    permutation_p,
     probability_of_improvement,
-    random_normalised,
+    published_scores,
     sample_std,
+    t_interval,
 )
 
 
@@ -77,15 +83,87 @@ def test_probability_of_improvement_is_the_mann_whitney_statistic():
     assert probability_of_improvement([x], [y]).value == pytest.approx(u / (7 * 5))
 
 
-def test_random_normalised_puts_random_at_zero_and_the_best_at_one():
-    scores = {"aep": np.array([8.0, 12.0]), "icm": np.array([4.0, 6.0]), "random": np.array([2.0])}
-    normalised = random_normalised(scores)
-    assert normalised is not None
-    assert normalised["random"].mean() == 0.0 and normalised["aep"].mean() == 1.0
-    np.testing.assert_allclose(normalised["icm"], [0.25, 0.5])
-    assert random_normalised({"aep": np.array([1.0])}) is None  # no random runs
-    # No method above random: no scale to normalise by.
-    assert random_normalised({"aep": np.array([1.0, 3.0]), "random": np.array([2.0])}) is None
+def test_human_normalised_scores_use_the_published_pair_whatever_else_is_in_the_table():
+    # Frostbite: random 65.2, human 4334.7 (Mnih et al. 2015).
+    np.testing.assert_allclose(human_normalised("Frostbite", np.array([65.2, 4334.7])), [0, 1])
+    assert human_normalised("Carnival", np.array([1.0])) is None  # not an Atari-57 game
+    assert len(published_scores()) == 57
+    assert set(paper_games()) - set(published_scores()) == {"Carnival", "AirRaid"}
+    categories = [category for category, _ in paper_games().values()]
+    assert Counter(categories) == {"event-driven": 6, "action-driven": 9, "background": 5}
+    assert sum(bold for _, bold in paper_games().values()) == 14
+
+
+# ---------------------------------------------- the tests of a claim, on data with a truth
+TRIALS = 2_000
+
+
+@pytest.mark.parametrize("seeds", [3, 5])
+def test_t_intervals_cover_the_true_mean_where_percentile_bootstraps_do_not(seeds):
+    """Over 2,000 simulated records of normal scores, the 95% t-interval of the mean covers
+    the true mean about 95% of the time; the percentile bootstrap, which knows nothing beyond
+    the seeds' range, covers far less (about 85% at 5 seeds, 75% at 3)."""
+    rng = np.random.default_rng(seeds)
+    samples = rng.normal(10.0, 2.0, size=(TRIALS, seeds))
+    t_covered = [t_interval(sample).low <= 10.0 <= t_interval(sample).high for sample in samples]
+    assert np.mean(t_covered) >= 0.93
+    # The bootstrap on a 300-trial subset (10,000 resamples each): clearly under 95%.
+    boot_covered = [
+        (e := mean_over_seeds(sample)).low <= 10.0 <= e.high for sample in samples[:300]
+    ]
+    assert np.mean(boot_covered) <= 0.9
+
+
+def test_permutation_p_values_are_exact():
+    x, y = np.array([5.0, 6.0, 7.0]), np.array([1.0, 2.0, 3.0])
+    assert permutation_p(x, y) == pytest.approx(2 / 20)  # the two most extreme of 20 splits
+    assert permutation_p(y, x) == pytest.approx(2 / 20)  # two-sided
+    assert permutation_p(x, x + 0.0) == 1.0
+    five = np.arange(5.0)
+    assert permutation_p(five + 10, five) == pytest.approx(2 / 252)
+    assert math.isnan(permutation_p([1.0], [2.0, 3.0]))  # fewer than 2 seeds: no test
+    # Against SciPy's exact permutation test of the absolute difference of means.
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(0, 1, 4), rng.normal(1, 1, 5)
+    reference = scipy.stats.permutation_test(
+        (a, b), lambda u, v: abs(np.mean(u) - np.mean(v)), permutation_type="independent",
+        n_resamples=np.inf, alternative="greater",
+    ).pvalue  # fmt: skip
+    assert permutation_p(a, b) == pytest.approx(reference)
+
+
+def test_holm_keeps_the_familys_error_rate_where_raw_p_values_do_not():
+    """Identical arms: 20 games x 3 arms of null p-values per record. Holm calls something
+    'above' in at most 5% of 4,000 records; uncorrected p < 0.05, in nearly all of them."""
+    rng = np.random.default_rng(1)
+    nulls = rng.uniform(size=(4_000, 60))
+    assert np.mean([(holm(record) < 0.05).any() for record in nulls]) <= 0.05
+    assert np.mean((nulls < 0.05).any(axis=1)) > 0.9
+    np.testing.assert_allclose(holm([0.01, 0.04, 0.03, math.nan]), [0.03, 0.06, 0.06, math.nan])
+
+
+def test_identical_arms_at_five_seeds_are_called_apart_in_at_most_five_percent_of_records():
+    """The report's own path: permutation p of 5 against 5 seeds, Holm over a record of 20 games
+    x 3 arms, on arms of one distribution (200 records)."""
+    rng = np.random.default_rng(2)
+    called = []
+    for _ in range(200):
+        scores = rng.lognormal(3.0, 0.5, size=(60, 2, 5))
+        called.append((holm([permutation_p(x, y) for x, y in scores]) < 0.05).any())
+    assert np.mean(called) <= 0.05
+
+
+def test_a_one_sigma_gap_at_five_seeds_is_found_as_often_as_the_tests_power_predicts():
+    """A real gap of one standard deviation, 5 seeds a side, uncorrected p < 0.05: the exact
+    permutation test finds it about as often as the t-test's power (noncentral t) predicts."""
+    rng = np.random.default_rng(4)
+    found = np.mean(
+        [permutation_p(rng.normal(1, 1, 5), rng.normal(0, 1, 5)) < 0.05 for _ in range(TRIALS)]
+    )
+    df, shift = 8, 1.0 * math.sqrt(5 * 5 / 10)
+    critical = scipy.stats.t.ppf(0.975, df)
+    power = scipy.stats.nct.sf(critical, df, shift) + scipy.stats.nct.cdf(-critical, df, shift)
+    assert abs(found - power) < 0.06, (found, power)
 
 
 def test_estimates_compare_by_their_intervals():

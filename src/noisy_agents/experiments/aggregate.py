@@ -6,8 +6,9 @@ lengths or batch sizes can be averaged; ``Curve.count`` says how many seeds each
 The std is the sample std (ddof 1): a point with a single seed has none (NaN).
 
 A run has two scores, both on its episodes' :func:`score_columns` value: its end
-(:func:`final_score`, the last 10% of its episodes) and its whole run (:func:`whole_run_score`,
-the mean over all its episodes: the area under its learning curve).
+(:func:`final_score`, the mean over the episodes that ended in its last 10% of agent steps) and
+its whole run (:func:`whole_run_score`, the mean over all its episodes: the area under its
+learning curve).
 """
 
 from __future__ import annotations
@@ -240,32 +241,34 @@ def score_columns(runs: Iterable[RunData]) -> dict[str, str]:
     return columns
 
 
-def _episode_values(run: RunData, column: str | None = None) -> np.ndarray:
+def _episode_values(run: RunData, column: str | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The run's per-episode ``column`` (default: its game's), in the order the episodes
-    ended, without blanks."""
+    ended, without blanks, and the agent step at which each ended."""
     values = _column(run.episodes, column or score_columns([run])[run.config.env])
-    return values[~np.isnan(values)]
+    steps = _column(run.episodes, "global_step")
+    kept = ~np.isnan(values)
+    return values[kept], steps[kept]
 
 
 def final_score(run: RunData, metric: str = "mean", column: str | None = None) -> float:
-    """The run's end: with ``mean``, the mean over the last 10% of its episodes (at least one);
-    with ``max``, its best episode. NaN if no episode finished. ``column``: what is scored
-    (default: its game's :func:`score_columns`)."""
+    """The run's end: with ``mean``, the mean over the episodes that ended in the last
+    :data:`FINAL_FRACTION` of its agent steps (by steps, not by episode count: envs whose
+    episodes end together, as Billiard's, are counted once each), NaN if none did; with ``max``,
+    its best episode, NaN if none ended. ``column``: what is scored (default: its game's
+    :func:`score_columns`)."""
     if metric not in METRICS:
         raise UserError(f"unknown metric '{metric}'; use one of {', '.join(METRICS)}")
-    values = _episode_values(run, column)
-    if not len(values):
-        return math.nan
+    values, steps = _episode_values(run, column)
     if metric == "max":
-        return float(values.max())
-    tail = max(1, math.ceil(FINAL_FRACTION * len(values)))
-    return float(values[-tail:].mean())
+        return float(values.max()) if len(values) else math.nan
+    last = values[steps > (1 - FINAL_FRACTION) * run.global_step]
+    return float(last.mean()) if len(last) else math.nan
 
 
 def whole_run_score(run: RunData, column: str | None = None) -> float:
     """The mean over all the run's episodes (the area under its learning curve, per episode);
     NaN if no episode finished."""
-    values = _episode_values(run, column)
+    values, _ = _episode_values(run, column)
     return float(values.mean()) if len(values) else math.nan
 
 

@@ -1,5 +1,6 @@
 """Learning curves in the style of the paper's Figure 3 (one panel per game, one colour per method,
-mean over seeds with a ±1 sample-std band), and interval estimates of a report's aggregates."""
+mean over seeds with a ±1 sample-std band), interval estimates of a report's aggregates, and
+performance profiles."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
@@ -24,7 +26,7 @@ from noisy_agents.experiments.aggregate import (
     run_series,
     score_columns,
 )
-from noisy_agents.experiments.statistics import Estimate
+from noisy_agents.experiments.statistics import Estimate, performance_profile
 
 PLOT_KINDS = (*CURVE_KINDS, "auto")
 Y_LABELS = {
@@ -134,6 +136,40 @@ def plot_intervals(
         ax.grid(axis="x", alpha=0.3)
     for ax in axes[len(panels) :]:
         ax.set_visible(False)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(out, dpi=120)
+    return out
+
+
+def plot_profiles(
+    panels: Mapping[str, Mapping[str, Sequence[np.ndarray]]],
+    out: Path,
+    colours: Mapping[str, str],
+    x_label: str,
+) -> Path:
+    """Performance profiles into the PNG ``out``: one panel per title of ``panels``, each
+    ``method -> one array of normalised scores per game``, drawn as the fraction of all the
+    method's runs above each score tau (rliable's ``plot_performance_profiles``, without its
+    bands)."""
+    pooled = np.concatenate(
+        [np.asarray(s, dtype=float) for p in panels.values() for g in p.values() for s in g]
+    )
+    pooled = pooled[np.isfinite(pooled)]
+    low, high = (float(pooled.min()), float(pooled.max())) if len(pooled) else (0.0, 1.0)
+    thresholds = np.linspace(low - 0.05 * (high - low), high, 200)
+    figure = Figure(figsize=(4.6 * len(panels), 3.4), layout="constrained")
+    for ax, (title, methods) in zip(
+        figure.subplots(1, len(panels), squeeze=False)[0], panels.items(), strict=True
+    ):
+        for method, games in methods.items():
+            ax.plot(thresholds, performance_profile(games, thresholds), color=colours[method],
+                    label=method, drawstyle="steps-post")  # fmt: skip
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel(x_label)
+        ax.set_ylabel("fraction of runs above tau")
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
     out.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(out, dpi=120)
     return out

@@ -1,12 +1,16 @@
-"""A markdown report of a sweep: per game, each method's scores over seeds with bootstrap intervals
-and AEP's probability of improvement on each other method; across games, the interquartile mean
-of random-normalised scores and the probabilities of improvement; the runs' provenance; learning
-curves and an interval plot. The statistics are :mod:`~noisy_agents.experiments.statistics`'."""
+"""A markdown report of a sweep, or of a directory of sweeps (the record): per game, each method's
+scores over seeds with Student-t and bootstrap intervals, and AEP against each other method with
+its probability of improvement and an exact permutation test, Holm-corrected over the page's
+family of comparisons; across games, the IQM and mean of human-normalised scores (fixed published
+normalisers), the probabilities of improvement and performance profiles; the runs' provenance;
+learning curves and interval plots. The statistics are
+:mod:`~noisy_agents.experiments.statistics`'."""
 
 from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -27,19 +31,30 @@ from noisy_agents.experiments.aggregate import (
     whole_run_score,
     whole_run_scores,
 )
-from noisy_agents.experiments.plots import method_colours, plot_intervals, plot_loaded_runs
+from noisy_agents.experiments.plots import (
+    method_colours,
+    plot_intervals,
+    plot_loaded_runs,
+    plot_profiles,
+)
 from noisy_agents.experiments.spec import SWEEP_FILE, reused_runs, saved_info
 from noisy_agents.experiments.statistics import (
+    ALPHA,
     CONFIDENCE,
     RANDOM,
     REPS,
     SEED,
     Estimate,
+    holm,
+    human_normalised,
     interquartile_mean,
+    mean_over_games,
     mean_over_seeds,
+    paper_games,
+    permutation_p,
     probability_of_improvement,
-    random_normalised,
     sample_std,
+    t_interval,
 )
 from noisy_agents.runs import is_finished
 
@@ -56,14 +71,23 @@ COUNTER_NAMES = {
 }
 #: How the tables' numbers are computed, once per report (docs/experiments.md says more).
 STATISTICS_NOTE = (
-    f"Per game and method: the mean over seeds with a {CONFIDENCE:.0%} percentile-bootstrap "
-    f"interval of that mean [low, high] ({REPS:,} resamples of the seeds, seed {SEED}; none with "
-    "fewer than 2 seeds, and with 2 it is their range), and the sample std (ddof 1) over seeds. "
-    "A mean is in bold where its interval lies above every other method's. "
-    f"P({OURS} > X): the probability that a run of {OURS} scores above a run of X in the same "
-    "game (ties count half), with a bootstrap interval that resamples both methods' seeds. "
-    "Time: training wall time per run, mean over its seeds. How these are computed, and what "
-    "they cannot support: docs/experiments.md, *Statistics*."
+    "The primary score, which carries the page's claims, is a run's **end**: the mean over the "
+    f"episodes that ended in the last {FINAL_FRACTION:.0%} of its agent steps; the **whole run** "
+    "(the mean over all its episodes) is secondary. Per game and method: the mean over seeds "
+    f"with its {CONFIDENCE:.0%} Student-t interval [low, high], then (end only) the "
+    f"{CONFIDENCE:.0%} percentile-bootstrap interval ({REPS:,} resamples of the seeds, seed "
+    f"{SEED}), which at 3-5 seeds covers less than it claims, and the sample std (ddof 1); no "
+    f"interval with fewer than 2 seeds. {OURS.upper()} against each other method X: "
+    f"P({OURS} > X), the probability that a run of {OURS} scores above a run of X in the same "
+    "game (ties count half), with a bootstrap interval; p, the exact two-sided permutation "
+    "p-value of the difference of means (its smallest value is 0.1 at 3 seeds a side, 0.008 "
+    "at 5); and Holm p, p adjusted by Holm-Bonferroni over the page's whole family (every "
+    f"game x arm, for each score). {OURS.upper()} is called above or below X only where Holm "
+    f"p < {ALPHA}, and its mean is in bold only where it is above every other method so. "
+    "Across games: scores normalised by each game's fixed published random and human scores, "
+    "so that no method's score depends on which others are in the table. Time: training wall "
+    "time per run, mean over its seeds. What these cannot support: docs/experiments.md, "
+    "*Statistics*."
 )
 #: Runs named in full in a provenance note before the rest are only counted.
 LISTED_RUNS = 5
@@ -75,33 +99,66 @@ GameScores = dict[str, dict[str, np.ndarray]]
 Panels = dict[str, tuple[float, dict[str, Estimate]]]
 
 
+@dataclass
+class SweepScores:
+    """One sweep's finished runs and their scores, read before a page is written."""
+
+    path: Path
+    info: dict[str, Any]
+    metric: str
+    runs: list[RunData]
+    games: dict[str, GameScores]
+    finished_only: bool  #: whether it holds only the runs that trained to their last step
+
+    @property
+    def name(self) -> str:
+        """The sweep's name, as its ``sweep.json`` says (its directory's, for one without)."""
+        return str(self.info.get("name", self.path.name))
+
+    @property
+    def end(self) -> str:
+        """What a run's end is called in the tables: ``end`` (metric ``mean``) or ``best``."""
+        return "end" if self.metric == "mean" else "best"
+
+
+#: A family's tests: (sweep, game, score kind, X) -> (permutation p, Holm-adjusted p).
+Tests = dict[tuple[str, str, str, str], tuple[float, float]]
+
+
 def write_report(
     sweep_dir: Path, out: Path, metric: str | None = None, finished_only: bool = False
 ) -> Path:
     """Write a markdown report of the runs under ``sweep_dir`` to ``out``, plots beside it.
 
-    ``metric``: how a run's end is scored, ``mean`` (mean over the last 10% of its episodes) or
-    ``max`` (best episode); ``None`` takes the sweep's own (``sweep.json``), else ``mean``. Its
-    whole run is the mean over all its episodes. A run is scored on its episodes' extrinsic
-    return, or on Billiard's agent-object contacts (collisions for runs made before contacts
-    were counted by kind). Per game the table gives, per method, the mean over seeds with a
-    95% bootstrap interval and the sample std, a mean in bold where its interval lies above
-    every other method's, then AEP's probability of improvement on each other method; across
-    games, the IQM of random-normalised scores and the mean probabilities of improvement.
+    ``metric``: how a run's end is scored, ``mean`` (the mean over the episodes that ended in
+    the last 10% of its agent steps) or ``max`` (best episode); ``None`` takes the sweep's own
+    (``sweep.json``), else ``mean``. Its whole run is the mean over all its episodes. A run is
+    scored on its episodes' extrinsic return, or on Billiard's agent-object contacts
+    (collisions for runs made before contacts were counted by kind). Per game the table gives,
+    per method, the mean over seeds with Student-t and bootstrap intervals and the sample std,
+    then AEP against each other method: the probability of improvement and an exact
+    permutation test, Holm-adjusted over the page's family (every sweep's games x arms, per
+    score kind); across games, the IQM and mean of human-normalised scores, the mean
+    probabilities of improvement and performance profiles.
 
     A directory of sweeps (a ``results/`` record: sub-directories holding a ``sweep.json``, and
     none of its own) gives one section per sweep. ``finished_only`` keeps the runs a sweep
     marked finished, so a report of a record does not change while runs are still training.
+    A sweep's ``reused`` runs (another sweep's, of the same config) count as its own.
     """
     sweeps = [sweep_dir]
     if not saved_info(sweep_dir):
         sweeps = sorted(p.parent for p in sweep_dir.glob(f"*/{SWEEP_FILE}")) or sweeps
     if finished_only and len(sweeps) > 1:
         # A sweep still training its first runs has nothing to report yet.
-        sweeps = [s for s in sweeps if any(is_finished(p) for p in find_run_dirs([s]))] or sweeps
+        sweeps = [
+            s for s in sweeps if any(is_finished(p) for p in find_run_dirs([s, *reused_runs(s)]))
+        ] or sweeps
+    scores = [_read_sweep(path, metric, finished_only) for path in sweeps]
+    tests = _family(scores)
     out.parent.mkdir(parents=True, exist_ok=True)
     if sweeps == [sweep_dir]:
-        lines = _sweep_section(sweep_dir, out, metric, finished_only, "#", out.stem, explain=True)
+        lines = _sweep_section(scores[0], tests, out, "#", out.stem, explain=True)
     else:
         lines = [
             f"# Results: {sweep_dir.name}/",
@@ -112,56 +169,106 @@ def write_report(
             "",
             STATISTICS_NOTE,
             "",
+            _family_note(tests),
+            "",
         ]
-        for sweep in sweeps:
-            lines += _sweep_section(
-                sweep, out, metric, finished_only, "##", f"{out.stem}-{sweep.name}"
-            )
+        for sweep in scores:
+            lines += _sweep_section(sweep, tests, out, "##", f"{out.stem}-{sweep.path.name}")
     out.write_text("\n".join(lines))
     return out
 
 
+def _read_sweep(path: Path, metric: str | None, finished_only: bool) -> SweepScores:
+    info = saved_info(path)
+    metric = metric or info.get("metric") or "mean"
+    if metric not in METRICS:
+        raise UserError(f"unknown metric '{metric}'; use one of {', '.join(METRICS)}")
+    runs = load_runs([path, *reused_runs(path)], finished_only)
+    end = "end" if metric == "mean" else "best"
+    return SweepScores(path, info, metric, runs, _game_scores(runs, metric, end), finished_only)
+
+
+def _family(sweeps: list[SweepScores]) -> Tests:
+    """AEP against every other method with at least 2 seeds beside AEP's 2, in every game of
+    every sweep: the exact permutation p of each comparison, and its Holm-adjusted p over the
+    family of its score kind (the end, or the whole run)."""
+    keys: list[tuple[str, str, str, str]] = []
+    p_values: list[float] = []
+    for sweep in sweeps:
+        for env, scores in sweep.games.items():
+            for kind, methods in scores.items():
+                if OURS not in methods:
+                    continue
+                for method, values in methods.items():
+                    p = permutation_p(methods[OURS], values) if method != OURS else np.nan
+                    if np.isfinite(p):
+                        keys.append((sweep.name, env, kind, method))
+                        p_values.append(p)
+    tests: Tests = {}
+    for kind in dict.fromkeys(key[2] for key in keys):
+        members = [i for i, key in enumerate(keys) if key[2] == kind]
+        adjusted = holm([p_values[i] for i in members])
+        tests.update(
+            {keys[i]: (p_values[i], float(a)) for i, a in zip(members, adjusted, strict=True)}
+        )
+    return tests
+
+
+def _family_note(tests: Tests) -> str:
+    sizes = Counter(kind for _, _, kind, _ in tests)
+    if not sizes:
+        return f"No comparison of {OURS} with another method has 2 seeds a side: no tests."
+    counted = " and ".join(f"{n} for the {kind}" for kind, n in sizes.items())
+    return (
+        f"The page's family of tests: {counted} ({OURS} against each other arm with at least "
+        "2 seeds, in every game of every sweep). Holm's correction over a family this size "
+        "multiplies the smallest p by its size: with 5 seeds a side (smallest p 0.008) a "
+        f"difference can be called only in a family of at most {int(ALPHA / (2 / 252))}, and "
+        "with 3 seeds a side (smallest p 0.1) never."
+    )
+
+
 def _sweep_section(
-    sweep_dir: Path,
+    sweep: SweepScores,
+    tests: Tests,
     out: Path,
-    metric: str | None,
-    finished_only: bool,
     heading: str,
     plot_stem: str,
     explain: bool = False,
 ) -> list[str]:
-    """The report of one sweep; ``explain``: with :data:`STATISTICS_NOTE`."""
-    info = saved_info(sweep_dir)
-    metric = metric or info.get("metric") or "mean"
-    if metric not in METRICS:
-        raise UserError(f"unknown metric '{metric}'; use one of {', '.join(METRICS)}")
-    runs = load_runs([sweep_dir, *reused_runs(sweep_dir)], finished_only)
+    """The report of one sweep; ``explain``: with :data:`STATISTICS_NOTE` and the family."""
+    runs, games, end, info = sweep.runs, sweep.games, sweep.end, sweep.info
     curves = plot_loaded_runs(runs, out.with_name(f"{plot_stem}-curves.png"), "auto")
     intrinsic = plot_loaded_runs(runs, out.with_name(f"{plot_stem}-intrinsic.png"), "intrinsic")
-
-    end = "end" if metric == "mean" else "best"
-    games = _game_scores(runs, metric, end)
     how = (
-        f"the mean over the last {FINAL_FRACTION:.0%} of its episodes"
-        if metric == "mean"
-        else "its best episode"
+        f"the mean over the episodes that ended in the last {FINAL_FRACTION:.0%} of its agent "
+        "steps (the primary score)"
+        if sweep.metric == "mean"
+        else "its best episode (the primary score)"
     )
-    which = "finished runs" if finished_only else "runs"
+    which = "finished runs" if sweep.finished_only else "runs"
+    reused = len(info.get("reused", {}))
+    borrowed = (
+        f" ({reused} of them another sweep's of the same config: {_sweeps_of(info)})"
+        if reused
+        else ""
+    )
     lines = [
-        f"{heading} Sweep report: {info.get('name', sweep_dir.name)}",
+        f"{heading} Sweep report: {sweep.name}",
         "",
         *([info["description"], ""] if info.get("description") else []),
-        f"{len(runs)} {which} in `{sweep_dir.name}/`. A run's **{end}**: {how} (metric "
-        f"`{metric}`); its **{WHOLE}**: the mean over all its episodes (the area under its "
-        "learning curve). Scores are the episodes' extrinsic return unless a game says otherwise.",
+        f"{len(runs)} {which} in `{sweep.path.name}/`{borrowed}. A run's **{end}**: {how} "
+        f"(metric `{sweep.metric}`); its **{WHOLE}**: the mean over all its episodes (the area "
+        "under its learning curve). Scores are the episodes' extrinsic return unless a game "
+        "says otherwise.",
         "",
-        *([STATISTICS_NOTE, ""] if explain else []),
+        *([STATISTICS_NOTE, "", _family_note(tests), ""] if explain else []),
         _provenance(runs),
         "",
     ]
-    lines += _ours_count(games, end)
+    lines += _ours_count(sweep, tests)
     panels: Panels = {}
-    lines += _across_games(games, heading + "#", panels)
+    lines += _across_games(sweep, heading + "#", panels, out, plot_stem)
     if panels:
         plot = plot_intervals(
             panels, out.with_name(f"{plot_stem}-intervals.png"), method_colours(runs)
@@ -170,7 +277,7 @@ def _sweep_section(
     columns = score_columns(runs)
     groups = group(runs)
     for env, scores in games.items():
-        lines += _game_section(env, scores, columns[env], groups, metric, heading + "#")
+        lines += _game_section(sweep, env, scores, columns[env], groups, tests, heading + "#")
     lines += [
         f"{heading}# Learning curves",
         "",
@@ -180,6 +287,12 @@ def _sweep_section(
         "",
     ]
     return lines
+
+
+def _sweeps_of(info: dict[str, Any]) -> str:
+    """The sweeps a sweep's reused runs come from, as ``cpu-100k``."""
+    names = dict.fromkeys(Path(p).parts[1] for p in info.get("reused", {}).values())
+    return ", ".join(f"`{name}`" for name in names)
 
 
 def _game_scores(runs: list[RunData], metric: str, end: str) -> dict[str, GameScores]:
@@ -198,113 +311,196 @@ def _scored(values: np.ndarray) -> np.ndarray:
     return values[np.isfinite(values)]
 
 
-def _ours_count(games: Mapping[str, GameScores], end: str) -> list[str]:
-    """How many games AEP's interval lies above every other method's in, per score kind, over
-    the games where AEP and another method have scores."""
-    compared = [
-        env
-        for env, scores in games.items()
-        if len(_scored(scores[end].get(OURS, np.zeros(0))))
-        and any(len(_scored(v)) for m, v in scores[end].items() if m != OURS)
-    ]
+def _ours_count(sweep: SweepScores, tests: Tests) -> list[str]:
+    """In how many games AEP is above every other method (Holm p < :data:`ALPHA`), per score
+    kind, over the games where AEP was tested against another method."""
+    compared = [env for env in sweep.games if _tested(sweep, tests, env, sweep.end)]
     if not compared:
         return []
     counts = []
-    for kind in (end, WHOLE):
-        wins = [env for env in compared if _above_all(games[env][kind], OURS)]
+    for kind in (sweep.end, WHOLE):
+        wins = [env for env in compared if _above_all(sweep, tests, env, kind)]
         named = f" ({', '.join(wins)})" if wins else ""
         counts.append(f"in {len(wins)} of {len(compared)} games {_kind_phrase(kind)}{named}")
     return [
-        f"**{OURS.upper()}'s {CONFIDENCE:.0%} interval lies above every other method's "
+        f"**{OURS.upper()} is above every other method (Holm-adjusted permutation p < {ALPHA}) "
         f"{counts[0]} and {counts[1]}.**",
         "",
     ]
+
+
+def _tested(sweep: SweepScores, tests: Tests, env: str, kind: str) -> dict[str, float]:
+    """Method -> Holm-adjusted p of AEP against it, in one game, for one score kind."""
+    return {
+        x: adj
+        for (name, e, k, x), (_, adj) in tests.items()
+        if (name, e, k) == (sweep.name, env, kind)
+    }
+
+
+def _verdict(sweep: SweepScores, tests: Tests, env: str, kind: str, method: str) -> str:
+    """``above``, ``below`` (AEP against ``method``, Holm p < :data:`ALPHA`), ``not
+    separated``, or ``not tested`` (fewer than 2 seeds a side)."""
+    key = (sweep.name, env, kind, method)
+    if key not in tests:
+        return "not tested"
+    if tests[key][1] >= ALPHA:
+        return "not separated"
+    scores = sweep.games[env][kind]
+    return "above" if np.nanmean(scores[OURS]) > np.nanmean(scores[method]) else "below"
 
 
 def _kind_phrase(kind: str) -> str:
     return {"end": "at the end", "best": "on the best episode", WHOLE: "over the whole run"}[kind]
 
 
-def _above_all(scores: Mapping[str, np.ndarray], method: str) -> bool:
-    """Whether ``method``'s mean interval lies above that of every other method with scores."""
-    others = [mean_over_seeds(v) for m, v in scores.items() if m != method and len(_scored(v))]
-    ours = mean_over_seeds(scores[method])
-    return bool(others) and all(ours.above(other) for other in others)
+def _above_all(sweep: SweepScores, tests: Tests, env: str, kind: str) -> bool:
+    """Whether AEP is above every other method of the game with Holm p < :data:`ALPHA`."""
+    tested = _tested(sweep, tests, env, kind)
+    others = [m for m, v in sweep.games[env][kind].items() if m != OURS and len(_scored(v))]
+    return (
+        bool(others)
+        and all(_verdict(sweep, tests, env, kind, method) == "above" for method in others)
+        and set(others) <= set(tested)
+    )
 
 
-def _across_games(games: Mapping[str, GameScores], heading: str, panels: Panels) -> list[str]:
-    """The IQM of random-normalised scores and P(aep > X) over games (at least 2), and their
-    estimates into ``panels`` for the interval plot."""
+def _across_games(
+    sweep: SweepScores, heading: str, panels: Panels, out: Path, plot_stem: str
+) -> list[str]:
+    """Over the sweep's games (at least 2): the IQM and mean of human-normalised scores, their
+    performance profiles, the same per sound category of the paper's Table 1, and P(aep > X);
+    their estimates go into ``panels`` for the interval plot."""
+    games = sweep.games
     if len(games) < 2:
         return []
     lines = [f"{heading} Across games", ""]
-    lines += _iqm_table(games, panels)
+    normalised, note = _human_normalised(games)
+    lines += note
+    if len(normalised) >= 2:
+        lines += _aggregate_table(normalised, panels, "")
+        profiles = {
+            kind: {
+                method: [normalised[env][kind][method] for env in normalised]
+                for method in _methods_in_all(normalised)
+            }
+            for kind in next(iter(normalised.values()))
+        }
+        plot = plot_profiles(
+            {f"{kind}, {len(normalised)} games": by_method for kind, by_method in profiles.items()},
+            out.with_name(f"{plot_stem}-profiles.png"),
+            method_colours(sweep.runs),
+            "human-normalised score tau",
+        )
+        lines += [
+            "Performance profiles (rliable's: the fraction of all runs of a method, every "
+            "game's seeds pooled, whose human-normalised score is above tau; no bands):",
+            "",
+            f"![performance profiles of human-normalised scores]({plot.name})",
+            "",
+        ]
+        lines += _category_tables(sweep, normalised, heading)
     lines += _improvement_table(games, panels)
     return lines
 
 
-def _iqm_table(games: Mapping[str, GameScores], panels: Panels) -> list[str]:
-    if not any(RANDOM in scores[WHOLE] for scores in games.values()):
-        return [
-            f"No `{RANDOM}` runs: scores are not normalised, and there is no IQM across games.",
-            "",
-        ]
-    kinds = list(next(iter(games.values())))
-    normalised = {
-        env: {kind: random_normalised(scores[kind]) for kind in kinds}
-        for env, scores in games.items()
-    }
-    kept = [env for env, by_kind in normalised.items() if all(by_kind.values())]
-    left_out = [env for env in games if env not in kept]
-    lines = []
-    if left_out:
-        lines += [
-            f"Left out of the IQM: {', '.join(left_out)} (no `{RANDOM}` scores, or no method's "
-            f"mean above `{RANDOM}`'s: no scale to normalise by).",
-            "",
-        ]
-    if len(kept) < 2:
-        return [*lines, "Fewer than 2 games to normalise: no IQM across games.", ""]
-    methods = [
-        method
-        for method in games[kept[0]][WHOLE]
-        if all(len(_scored(games[env][WHOLE].get(method, np.zeros(0)))) for env in kept)
-    ]
-    best = {
-        kind: ", ".join(f"{env} {_best_method(games[env][kind])}" for env in kept) for kind in kinds
-    }
-    lines += [
-        f"Interquartile mean (IQM: the mean of the middle 50% of all runs' scores) of "
-        f"random-normalised scores over {', '.join(kept)}: per game, 0 is `{RANDOM}`'s mean "
-        "score and 1 the best method's mean ("
-        + "; ".join(f"{kind}: {names}" for kind, names in best.items())
-        + f"). {CONFIDENCE:.0%} stratified-bootstrap intervals: each game's seeds resampled "
-        f"({REPS:,} times, seed {SEED}).",
-        "",
-        "| method | " + " | ".join(f"IQM, {kind} [95% CI]" for kind in kinds) + " |",
-        "|---|" + "---:|" * len(kinds),
-    ]
-    estimates = {
-        kind: {
-            method: interquartile_mean([normalised[env][kind][method] for env in kept])
-            for method in methods
+def _human_normalised(
+    games: Mapping[str, GameScores],
+) -> tuple[dict[str, GameScores], list[str]]:
+    """The games with published random and human scores, each score normalised by them, and a
+    note naming the games left out."""
+    normalised: dict[str, GameScores] = {}
+    for env, scores in games.items():
+        by_kind = {
+            kind: {m: human_normalised(env, v) for m, v in methods.items()}
+            for kind, methods in scores.items()
         }
-        for kind in kinds
-    }
+        if all(v is not None for methods in by_kind.values() for v in methods.values()):
+            normalised[env] = by_kind  # type: ignore[assignment]
+    left_out = [env for env in games if env not in normalised]
+    note = []
+    if left_out:
+        note = [
+            f"Left out of the aggregates: {', '.join(left_out)} (no published random and human "
+            "scores to normalise by: not Atari-57 games).",
+            "",
+        ]
+    if len(normalised) < 2:
+        note += ["Fewer than 2 games with published scores: no aggregate across games.", ""]
+    return normalised, note
+
+
+def _methods_in_all(games: Mapping[str, GameScores]) -> list[str]:
+    """The methods with scores in every game of ``games``, in the first game's order."""
+    first = next(iter(games.values()))[WHOLE]
+    return [
+        m
+        for m in first
+        if all(len(_scored(scores[WHOLE].get(m, np.zeros(0)))) for scores in games.values())
+    ]
+
+
+def _aggregate_table(
+    normalised: Mapping[str, GameScores], panels: Panels | None, label: str
+) -> list[str]:
+    """The IQM and mean over ``normalised``'s games, per score kind, with stratified-bootstrap
+    intervals; the IQMs into ``panels`` (when given) for the interval plot."""
+    envs = list(normalised)
+    kinds = list(normalised[envs[0]])
+    methods = _methods_in_all(normalised)
+    lines = [
+        f"IQM (the mean of the middle 50% of all runs' scores) and mean over games of "
+        f"human-normalised scores{label}, over {len(envs)} games ({', '.join(envs)}): per game, "
+        "(score - random) / (human - random) with the game's published random-policy and "
+        "human scores (`experiments/data/atari_human_random.csv`), so 0 is a random policy and "
+        f"1 a human tester. {CONFIDENCE:.0%} stratified-bootstrap intervals: each game's seeds "
+        f"resampled ({REPS:,} times, seed {SEED}).",
+        "",
+        "| method | "
+        + " | ".join(f"IQM, {kind} [95% CI] | mean, {kind} [95% CI]" for kind in kinds)
+        + " |",
+        "|---|" + "---:|---:|" * len(kinds),
+    ]
+    estimates: dict[str, dict[str, Estimate]] = {kind: {} for kind in kinds}
     for method in methods:
-        cells = [_cell(estimates[kind][method], 2) for kind in kinds]
+        cells = []
+        for kind in kinds:
+            per_game = [normalised[env][kind][method] for env in envs]
+            estimates[kind][method] = interquartile_mean(per_game)
+            cells += [_cell(estimates[kind][method], 3), _cell(mean_over_games(per_game), 3)]
         lines.append(f"| {method} | " + " | ".join(cells) + " |")
-    # The reference line: random's IQM.
-    panels.update({f"IQM of random-normalised scores, {k}": (0.0, v) for k, v in estimates.items()})
-    missing = [m for m in games[kept[0]][WHOLE] if m not in methods]
+    if panels is not None:
+        # The reference line: a random policy's score.
+        panels.update(
+            {f"IQM of human-normalised scores, {k}": (0.0, v) for k, v in estimates.items()}
+        )
+    missing = [m for m in next(iter(normalised.values()))[WHOLE] if m not in methods]
     if missing:
-        lines += ["", f"Not in the IQM (no scores in every game): {', '.join(missing)}."]
+        lines += ["", f"Not in the aggregates (no scores in every game): {', '.join(missing)}."]
     return [*lines, ""]
 
 
-def _best_method(scores: Mapping[str, np.ndarray]) -> str:
-    means = {m: float(np.mean(_scored(v))) for m, v in scores.items() if len(_scored(v))}
-    return max(means, key=lambda m: means[m])
+def _category_tables(
+    sweep: SweepScores, normalised: Mapping[str, GameScores], heading: str
+) -> list[str]:
+    """The aggregates and P(aep > X) per sound category of the paper's Table 1, for the
+    categories with at least 2 of the sweep's games."""
+    table = paper_games()
+    categories: dict[str, list[str]] = {}
+    for env in sweep.games:
+        if env in table:
+            categories.setdefault(table[env][0], []).append(env)
+    categories = {c: envs for c, envs in categories.items() if len(envs) >= 2}
+    if not categories:
+        return []
+    lines = [f"{heading}# By the paper's sound categories (its supplement's Table 1)", ""]
+    for category, envs in categories.items():
+        lines += [f"**{category}** ({', '.join(envs)})", ""]
+        scored = {env: normalised[env] for env in envs if env in normalised}
+        if len(scored) >= 2:
+            lines += _aggregate_table(scored, None, f" ({category})")
+        lines += _improvement_table({env: sweep.games[env] for env in envs})
+    return lines
 
 
 def _improvement_table(games: Mapping[str, GameScores], panels: Panels | None = None) -> list[str]:
@@ -351,15 +547,16 @@ def _improvement_table(games: Mapping[str, GameScores], panels: Panels | None = 
 
 
 def _game_section(
+    sweep: SweepScores,
     env: str,
     scores: GameScores,
     column: str,
     groups: Mapping[tuple[str, str], list[RunData]],
-    metric: str,
+    tests: Tests,
     heading: str,
 ) -> list[str]:
-    """One game's table of scores, AEP's probabilities of improvement, and (Billiard) its
-    contacts by kind."""
+    """One game's table of scores, AEP against each other method, and (Billiard) its contacts
+    by kind."""
     kinds = list(scores)
     means = [
         np.mean(_scored(v)) for kind in kinds for v in scores[kind].values() if len(_scored(v))
@@ -369,21 +566,24 @@ def _game_section(
     lines = [f"{heading} {env}", ""]
     if column != "extrinsic_return":
         lines += [_score_note(column), ""]
+    primary = kinds[0]
+    header = [f"{primary} [95% t-CI]", f"{primary} [95% bootstrap]", f"{primary} std"]
+    header += [f"{kind} [95% t-CI] | {kind} std" for kind in kinds[1:]]
     lines += [
-        "| method | "
-        + " | ".join(f"{kind} [95% CI] | {kind} std" for kind in kinds)
-        + " | seeds | steps | time |",
-        "|---|" + "---:|---:|" * len(kinds) + "---:|---:|---:|",
+        "| method | " + " | ".join(header) + " | seeds | steps | time |",
+        "|---|" + "---:|" * (len(header) + len(kinds) - 1) + "---:|---:|---:|",
     ]
-    for method, end_scores in scores[kinds[0]].items():
+    for method, end_scores in scores[primary].items():
         cells = []
         for kind in kinds:
             values = scores[kind][method]
             if len(_scored(values)):
-                bold = _above_all(scores[kind], method)
-                cells += [_cell(mean_over_seeds(values), digits, bold)]
+                bold = method == OURS and _above_all(sweep, tests, env, kind)
+                cells += [_cell(t_interval(values), digits, bold)]
+                if kind == primary:
+                    cells += [_interval(mean_over_seeds(values), digits)]
             else:
-                cells += ["no episodes yet"]
+                cells += ["no episodes yet"] + (["–"] if kind == primary else [])
             cells += [_number(sample_std(values), digits)]
         members = groups[(env, method)]
         steps = max(run.global_step for run in members)
@@ -395,10 +595,31 @@ def _game_section(
             f"| {minutes:.0f} min |"
         )
     lines.append("")
-    if OURS in scores[kinds[0]]:
-        lines += _improvement_table({env: scores})
-    lines += _counters_table(env, column, groups, metric, kinds[0])
+    if OURS in scores[primary]:
+        lines += _comparison_table(sweep, tests, env)
+    lines += _counters_table(env, column, groups, sweep.metric, primary)
     return lines
+
+
+def _comparison_table(sweep: SweepScores, tests: Tests, env: str) -> list[str]:
+    """AEP against each other method of one game: per score kind, P(aep > X) with its
+    bootstrap interval, the permutation p, the Holm-adjusted p and the verdict."""
+    scores = sweep.games[env]
+    kinds = list(scores)
+    others = [m for m, v in scores[kinds[0]].items() if m != OURS and len(_scored(v))]
+    if not others or not len(_scored(scores[kinds[0]][OURS])):
+        return []
+    header = " | ".join(f"P({OURS} > X), {k} [95% CI] | p | Holm p | {k}" for k in kinds)
+    lines = [f"| X | {header} |", "|---|" + "---:|---:|---:|---|" * len(kinds)]
+    for method in others:
+        cells = []
+        for kind in kinds:
+            improvement = probability_of_improvement([scores[kind][OURS]], [scores[kind][method]])
+            p, adjusted = tests.get((sweep.name, env, kind, method), (np.nan, np.nan))
+            verdict = _verdict(sweep, tests, env, kind, method)
+            cells += [_cell(improvement, 2), _p(p), _p(adjusted), verdict]
+        lines.append(f"| {method} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
 
 
 def _score_note(column: str) -> str:
@@ -500,7 +721,7 @@ def _provenance(runs: Iterable[RunData]) -> str:
         parts.append(f"resumed under another commit: {_names(spanning)}")
     if len(cpus) > 1:
         # oneDNN picks other float32 kernels on other CPUs (AVX-512 or AVX2): results differ in
-        # the last bits, and the runs are not bit-reproducible on one machine.
+        # the last bits from the first update on, and a run drifts apart like another seed.
         parts.append(
             "more than one CPU model: "
             + ", ".join(f"{c} ({_runs(n)})" for c, n in sorted(cpus.items()))
@@ -564,6 +785,20 @@ def _cell(estimate: Estimate, digits: int, bold: bool = False) -> str:
     if not estimate.has_interval:
         return value
     return f"{value} [{_number(estimate.low, digits)}, {_number(estimate.high, digits)}]"
+
+
+def _interval(estimate: Estimate, digits: int) -> str:
+    """``[low, high]``, or a dash without an interval."""
+    if not estimate.has_interval:
+        return "–"
+    return f"[{_number(estimate.low, digits)}, {_number(estimate.high, digits)}]"
+
+
+def _p(value: float) -> str:
+    """A p-value to 3 decimals (2 where it is large), or a dash."""
+    if not np.isfinite(value):
+        return "–"
+    return f"{value:.3f}" if value < 0.1 else f"{value:.2f}"
 
 
 def _number(value: float, digits: int) -> str:

@@ -300,7 +300,7 @@ def _run_summary(run: RunData) -> str:
     state = "finished" if is_finished(run.path) else "not marked finished"
     scores = (
         f"Scored on <code>{escape(column)}</code> per episode: "
-        f"end (mean of the last {FINAL_FRACTION:.0%} of episodes) "
+        f"end (mean of the episodes that ended in the last {FINAL_FRACTION:.0%} of its steps) "
         f"{_number(final_score(run, 'mean'), '.2f')}, "
         f"best episode {_number(final_score(run, 'max'), '.2f')}, "
         f"whole run {_number(whole_run_score(run), '.2f')}."

@@ -1,7 +1,16 @@
-"""Scores over seeds and games as Agarwal et al. (NeurIPS 2021, "Deep Reinforcement Learning at the
-Edge of the Statistical Precipice") compute them in ``rliable``: percentile-bootstrap confidence
-intervals, the interquartile mean (IQM) with stratified-bootstrap intervals, and the probability
-of improvement.
+"""Scores over seeds and games: per game, Student-t intervals of the mean, exact permutation tests
+and Holm's correction over a family of comparisons; across games, as Agarwal et al. (NeurIPS
+2021, "Deep Reinforcement Learning at the Edge of the Statistical Precipice") compute them in
+``rliable``, the interquartile mean (IQM) with stratified-bootstrap intervals, the probability of
+improvement and performance profiles, on scores normalised by fixed published random and human
+scores (:func:`human_normalised`).
+
+Why t-intervals per game: a percentile bootstrap of a mean over 3-5 seeds knows nothing beyond
+the seeds' own range and covers less than it claims (about 85% for a nominal 95% at 5 normal
+seeds, ``tests/test_statistics.py``); Student's t covers 95% for normal scores at any number of
+seeds. Why an exact permutation test: it assumes nothing about the scores' distribution, and
+its p-values are exact at 3 seeds (the smallest two-sided p is then 2/20 = 0.1, so 3 seeds
+cannot separate two methods in one game at 5%) and 5 seeds (2/252 = 0.008).
 
 Every interval comes from :func:`bootstrap`: SciPy's ``scipy.stats.bootstrap`` with each sample
 (one method's seeds in one game) resampled independently, which is rliable's stratified
@@ -24,8 +33,12 @@ the Mann-Whitney U statistic over ``n x m`` per game, averaged over games.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+import csv
+import itertools
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
 
 import numpy as np
 import scipy.stats
@@ -38,8 +51,12 @@ SEED = 0
 CONFIDENCE = 0.95
 #: The fraction of the pooled scores cut from each end for the interquartile mean.
 IQM_CUT = 0.25
-#: The method whose mean score is the zero of normalised scores.
+#: The method of the random-policy reference row.
 RANDOM = "random"
+#: Where the published Atari scores and the paper's game table lie.
+DATA = Path(__file__).parent / "data"
+#: A family's adjusted p below which a comparison is called a difference.
+ALPHA = 0.05
 
 
 @dataclass(frozen=True)
@@ -98,6 +115,88 @@ def mean_over_seeds(values: Sequence[float] | np.ndarray) -> Estimate:
     return bootstrap(_mean, [np.asarray(values, dtype=float)])
 
 
+def t_interval(values: Sequence[float] | np.ndarray) -> Estimate:
+    """The mean of the finite ``values`` (one score per seed) with its Student-t
+    :data:`CONFIDENCE` interval, ``mean ± t(n-1) s / sqrt(n)``; no interval below 2 seeds."""
+    finite = np.asarray(values, dtype=float)
+    finite = finite[np.isfinite(finite)]
+    if not len(finite):
+        return Estimate(np.nan, np.nan, np.nan)
+    mean = float(finite.mean())
+    if len(finite) < 2:
+        return Estimate(mean, np.nan, np.nan)
+    half = scipy.stats.t.ppf(0.5 + CONFIDENCE / 2, len(finite) - 1) * scipy.stats.sem(finite)
+    return Estimate(mean, mean - float(half), mean + float(half))
+
+
+def permutation_p(x: Sequence[float] | np.ndarray, y: Sequence[float] | np.ndarray) -> float:
+    """The exact two-sided permutation p-value of the difference of means of ``x`` and ``y``
+    (the finite values; NaN with fewer than 2 in either): the share of all ways to split the
+    pooled scores into groups of their sizes whose difference is at least as large in size."""
+    x, y = (np.asarray(v, dtype=float) for v in (x, y))
+    x, y = x[np.isfinite(x)], y[np.isfinite(y)]
+    if len(x) < 2 or len(y) < 2:
+        return float("nan")
+    pooled = np.concatenate([x, y])
+    splits = np.array(list(itertools.combinations(range(len(pooled)), len(x))))
+    chosen = np.zeros((len(splits), len(pooled)), dtype=bool)
+    chosen[np.arange(len(splits))[:, None], splits] = True
+    sums = chosen @ pooled
+    differences = sums / len(x) - (pooled.sum() - sums) / len(y)
+    observed = abs(x.mean() - y.mean())
+    # A relative tolerance: equal differences computed in another order count as equal.
+    return float(np.mean(np.abs(differences) >= observed * (1 - 1e-12) - 1e-12))
+
+
+def holm(p_values: Sequence[float]) -> np.ndarray:
+    """Holm-Bonferroni adjusted p-values of a family (NaN entries are not in it): the k-th
+    smallest of m is multiplied by m - k + 1, made non-decreasing, capped at 1. A comparison is
+    significant at level a where its adjusted p < a; the family's error rate is then <= a."""
+    p = np.asarray(p_values, dtype=float)
+    adjusted = np.full(len(p), np.nan)
+    tested = np.flatnonzero(np.isfinite(p))
+    order = tested[np.argsort(p[tested], kind="stable")]
+    factors = len(order) - np.arange(len(order))
+    adjusted[order] = np.minimum(1.0, np.maximum.accumulate(p[order] * factors))
+    return adjusted
+
+
+@cache
+def published_scores() -> dict[str, tuple[float, float]]:
+    """Game -> (random, human) published scores of the Atari-57 games
+    (``data/atari_human_random.csv``, its sources in its header)."""
+    with open(DATA / "atari_human_random.csv") as table:
+        rows = csv.DictReader(line for line in table if not line.startswith("#"))
+        return {row["game"]: (float(row["random"]), float(row["human"])) for row in rows}
+
+
+@cache
+def paper_games() -> dict[str, tuple[str, bool]]:
+    """The paper's 20 Figure-3 games -> (sound category, bold in Table 1)
+    (``data/paper_table1.csv``)."""
+    with open(DATA / "paper_table1.csv") as table:
+        rows = csv.DictReader(line for line in table if not line.startswith("#"))
+        return {row["game"]: (row["category"], row["bold"] == "1") for row in rows}
+
+
+def human_normalised(game: str, scores: np.ndarray) -> np.ndarray | None:
+    """``(scores - random) / (human - random)`` with the game's published scores (0: a random
+    policy, 1: a human tester), whatever the other methods scored; ``None`` for a game without
+    published scores (not an Atari-57 game)."""
+    if game not in published_scores():
+        return None
+    random, human = published_scores()[game]
+    return (np.asarray(scores, dtype=float) - random) / (human - random)
+
+
+def performance_profile(scores: Sequence[np.ndarray], thresholds: np.ndarray) -> np.ndarray:
+    """rliable's performance profile: for each threshold tau, the fraction of all runs (every
+    game's seeds pooled) whose normalised score is above tau."""
+    pooled = np.concatenate([np.asarray(s, dtype=float) for s in scores])
+    pooled = pooled[np.isfinite(pooled)]
+    return (pooled[None, :] > np.asarray(thresholds)[:, None]).mean(axis=1)
+
+
 def sample_std(values: Sequence[float] | np.ndarray) -> float:
     """The sample standard deviation (ddof 1) of the finite ``values``; NaN for fewer than 2."""
     finite = np.asarray(values, dtype=float)
@@ -113,6 +212,12 @@ def interquartile_mean(games: Sequence[np.ndarray]) -> Estimate:
     return bootstrap(_iqm, list(games))
 
 
+def mean_over_games(games: Sequence[np.ndarray]) -> Estimate:
+    """The mean over games of each game's mean score (rliable's ``aggregate_mean``), with a
+    stratified-bootstrap interval that resamples the seeds of each game."""
+    return bootstrap(_mean_of_means, list(games))
+
+
 def probability_of_improvement(x: Sequence[np.ndarray], y: Sequence[np.ndarray]) -> Estimate:
     """P(X > Y): the probability that a run of X scores above a run of Y of the same game (ties
     count half), averaged over games (``x[i]``, ``y[i]``: their seeds' scores in game ``i``),
@@ -123,24 +228,12 @@ def probability_of_improvement(x: Sequence[np.ndarray], y: Sequence[np.ndarray])
     return bootstrap(_improvement, [*x, *y])
 
 
-def random_normalised(scores: Mapping[str, np.ndarray]) -> dict[str, np.ndarray] | None:
-    """One game's ``method -> per-seed scores``, normalised so that :data:`RANDOM`'s mean is 0
-    and the best method's mean is 1: ``(score - random mean) / (best mean - random mean)``.
-
-    ``None`` where there is no scale: no ``random`` scores, or no method's mean above random's
-    (by more than rounding: a relative 1e-9).
-    """
-    means = {m: float(np.nanmean(v)) for m, v in scores.items() if np.isfinite(v).any()}
-    if RANDOM not in means:
-        return None
-    zero, one = means[RANDOM], max(means.values())
-    if one - zero <= 1e-9 * max(1.0, abs(zero), abs(one)):
-        return None
-    return {m: (np.asarray(v, dtype=float) - zero) / (one - zero) for m, v in scores.items()}
-
-
 def _mean(sample: np.ndarray, axis: int = -1) -> np.ndarray:
     return np.mean(sample, axis=axis)
+
+
+def _mean_of_means(*games: np.ndarray, axis: int = -1) -> np.ndarray:
+    return np.mean([np.mean(game, axis=axis) for game in games], axis=0)
 
 
 def _iqm(*games: np.ndarray, axis: int = -1) -> np.ndarray:
