@@ -72,7 +72,12 @@ def test_game_over_on_the_time_limits_last_step_is_not_bootstrapped(tmp_path):
     start = torch.zeros((1, 4, 84, 84), dtype=torch.uint8)
     with torch.no_grad():
         value = trainer.policy.values(start)["ext"].item()
-    assert value == pytest.approx(2.71, abs=0.4)
+    # What the test shows is which return V(s_0) learned, the finite one or the bootstrapped
+    # one, not how close 160 updates get to it: the value differs by host (2.84 with oneDNN's
+    # AVX2 kernels, 3.26 with AVX-512's on an AMD EPYC), so the margin is a quarter of the gap
+    # between the two candidates.
+    finite, bootstrapped = 1 + 0.9 + 0.81, 1 / (1 - 0.9)
+    assert abs(value - finite) < 0.25 * (bootstrapped - finite), value
 
 
 # ---------------------------------------------------------------------------- seeds
