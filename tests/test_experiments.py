@@ -33,7 +33,7 @@ from noisy_agents.experiments.aggregate import (
 from noisy_agents.experiments.plots import plot_runs
 from noisy_agents.experiments.report import write_report
 from noisy_agents.experiments.spec import preset_config, preset_files, reusable_run
-from noisy_agents.experiments.statistics import published_scores
+from noisy_agents.experiments.statistics import probability_of_improvement, published_scores
 from noisy_agents.experiments.sweep import ERROR_FILE, run_sweep, train_run
 from noisy_agents.runs import DONE_MARKER, RunDirectory
 
@@ -548,6 +548,46 @@ def test_a_gap_at_five_seeds_is_called_only_in_a_small_family(tmp_path):
                                              "Enduro", "Bowling", "Tennis"])  # fmt: skip
     assert "| random | 1.00 [1.00, 1.00] | 0.008 | 0.056 | not separated |" in crowded  # 7 x p
     assert "**" not in section(crowded, "Pong")
+
+
+def test_the_papers_claims_are_checked_game_by_game_and_against_the_measured_sounds(tmp_path):
+    """Three of the paper's games, 5 seeds, AEP and RND only (a family of 3 per score): AEP far
+    above RND in Amidar (bold in Table 1: supported) and in Asteroids (not bold: contradicted),
+    level in Freeway (not separated); P(aep > rnd) set beside the measured sound statistics."""
+    root = tmp_path / "paper"
+    gaps = {"Amidar": 20.0, "Asteroids": 20.0, "Freeway": 0.0}
+    for env, gap in gaps.items():
+        for seed in range(5):
+            for method, score in (("aep", 10.0 + gap + seed), ("rnd", 10.0 + (seed * 7) % 5)):
+                episodes = [(50, score / 2), (100, score)]
+                handwritten_run(root, env, method, seed, [(100, score, 1.0)], episodes)
+    (root / "sweep.json").write_text(json.dumps({"name": "paper", "metric": "mean"}))
+    (root / "sounds").mkdir()
+    statistics = {"Amidar": (0.5, 0.001, 0.03), "Asteroids": (0.2, 0.01, 0.8),
+                  "Freeway": (0.1, 0.005, 1.0)}  # fmt: skip
+    rows = ["env,policy,steps,event_share,action_information,sound_fraction,category"]
+    rows += [f"{env},random,4096,{e},{a},{f},{'event-driven' if e > 0.3 else 'background'}"
+             for env, (e, a, f) in statistics.items()]  # fmt: skip
+    (root / "sounds" / "sounds.csv").write_text("\n".join(rows) + "\n")
+    report = write_report(root, tmp_path / "paper.md").read_text()
+    claims = section(report, "The paper's claims, game by game")
+    assert "| Amidar | event-driven | yes | 1.00 [1.00, 1.00] | 0.008 | above |" in claims
+    amidar = next(line for line in claims.splitlines() if line.startswith("| Amidar |"))
+    assert amidar.endswith("| supported |")
+    assert "| Asteroids | background | no | 1.00 [1.00, 1.00] | 0.008 | above |" in claims
+    assert "| above | – | – | no runs yet | contradicted |" in claims
+    assert "| Freeway | background | no |" in claims and "| not separated |" in claims
+    assert (
+        "**AEP above RND in 2 of 3 games (Holm-adjusted), beside the paper's 15 of 20**" in claims
+    )
+    assert "No AEP runs yet: Carnival, NameThisGame" in claims
+    sounds = section(report, "Does the kind of sound predict the win?")
+    wins = [1.0, 1.0, probability_of_improvement(
+        [np.array([10.0, 11, 12, 13, 14])], [np.array([10.0, 12, 14, 11, 13])]).value]  # fmt: skip
+    rho = scipy.stats.spearmanr([0.5, 0.2, 0.1], wins).statistic
+    assert f"| event share | {rho:.2f} [" in sounds
+    assert "| event-driven | 1.00 [1.00, 1.00] | 1 | 1.00 [1.00, 1.00] | 1 |" in sounds
+    assert (tmp_path / "paper-sound-statistics.png").stat().st_size > 10_000
 
 
 def test_normalised_scores_do_not_move_when_a_method_leaves_the_table(tmp_path):

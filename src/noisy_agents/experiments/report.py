@@ -31,6 +31,7 @@ from noisy_agents.experiments.aggregate import (
     whole_run_score,
     whole_run_scores,
 )
+from noisy_agents.experiments.claims import claims_section
 from noisy_agents.experiments.plots import (
     method_colours,
     plot_intervals,
@@ -56,6 +57,7 @@ from noisy_agents.experiments.statistics import (
     sample_std,
     t_interval,
 )
+from noisy_agents.experiments.tables import cell, interval, number, p_value
 from noisy_agents.runs import is_finished
 
 #: The paper's method; every other method in a game, ``random`` included, is compared with it.
@@ -267,6 +269,15 @@ def _sweep_section(
         "",
     ]
     lines += _ours_count(sweep, tests)
+    lines += claims_section(
+        games,
+        end,
+        lambda env, kind, method: _verdict(sweep, tests, env, kind, method),
+        lambda env, kind, method: tests.get((sweep.name, env, kind, method), (np.nan, np.nan)),
+        sweep.path,
+        out.with_name(f"{plot_stem}-sound-statistics.png"),
+        heading + "#",
+    )
     panels: Panels = {}
     lines += _across_games(sweep, heading + "#", panels, out, plot_stem)
     if panels:
@@ -467,7 +478,7 @@ def _aggregate_table(
         for kind in kinds:
             per_game = [normalised[env][kind][method] for env in envs]
             estimates[kind][method] = interquartile_mean(per_game)
-            cells += [_cell(estimates[kind][method], 3), _cell(mean_over_games(per_game), 3)]
+            cells += [cell(estimates[kind][method], 3), cell(mean_over_games(per_game), 3)]
         lines.append(f"| {method} | " + " | ".join(cells) + " |")
     if panels is not None:
         # The reference line: a random policy's score.
@@ -536,7 +547,7 @@ def _improvement_table(games: Mapping[str, GameScores], panels: Panels | None = 
             estimates[kind][x] = probability_of_improvement(
                 [games[env][kind][OURS] for env in envs], [games[env][kind][x] for env in envs]
             )
-        cells = " | ".join(_cell(estimates[kind][x], 2) for kind in kinds)
+        cells = " | ".join(cell(estimates[kind][x], 2) for kind in kinds)
         lines.append(f"| {x} | {cells} |" + ("" if single else f" {len(envs)} |"))
     if panels is not None:
         # The reference line: no difference.
@@ -579,12 +590,12 @@ def _game_section(
             values = scores[kind][method]
             if len(_scored(values)):
                 bold = method == OURS and _above_all(sweep, tests, env, kind)
-                cells += [_cell(t_interval(values), digits, bold)]
+                cells += [cell(t_interval(values), digits, bold)]
                 if kind == primary:
-                    cells += [_interval(mean_over_seeds(values), digits)]
+                    cells += [interval(mean_over_seeds(values), digits)]
             else:
                 cells += ["no episodes yet"] + (["–"] if kind == primary else [])
-            cells += [_number(sample_std(values), digits)]
+            cells += [number(sample_std(values), digits)]
         members = groups[(env, method)]
         steps = max(run.global_step for run in members)
         minutes = np.nanmean([wall_seconds(run) for run in members]) / 60
@@ -617,7 +628,7 @@ def _comparison_table(sweep: SweepScores, tests: Tests, env: str) -> list[str]:
             improvement = probability_of_improvement([scores[kind][OURS]], [scores[kind][method]])
             p, adjusted = tests.get((sweep.name, env, kind, method), (np.nan, np.nan))
             verdict = _verdict(sweep, tests, env, kind, method)
-            cells += [_cell(improvement, 2), _p(p), _p(adjusted), verdict]
+            cells += [cell(improvement, 2), p_value(p), p_value(adjusted), verdict]
         lines.append(f"| {method} | " + " | ".join(cells) + " |")
     return [*lines, ""]
 
@@ -775,34 +786,6 @@ def _names(names: list[str]) -> str:
 
 def _runs(count: int) -> str:
     return f"{count} run{'s' if count != 1 else ''}"
-
-
-def _cell(estimate: Estimate, digits: int, bold: bool = False) -> str:
-    """``value [low, high]`` (the value in bold with ``bold``), or the value alone without an
-    interval."""
-    value = _number(estimate.value, digits)
-    value = f"**{value}**" if bold else value
-    if not estimate.has_interval:
-        return value
-    return f"{value} [{_number(estimate.low, digits)}, {_number(estimate.high, digits)}]"
-
-
-def _interval(estimate: Estimate, digits: int) -> str:
-    """``[low, high]``, or a dash without an interval."""
-    if not estimate.has_interval:
-        return "–"
-    return f"[{_number(estimate.low, digits)}, {_number(estimate.high, digits)}]"
-
-
-def _p(value: float) -> str:
-    """A p-value to 3 decimals (2 where it is large), or a dash."""
-    if not np.isfinite(value):
-        return "–"
-    return f"{value:.3f}" if value < 0.1 else f"{value:.2f}"
-
-
-def _number(value: float, digits: int) -> str:
-    return f"{value:.{digits}f}" if np.isfinite(value) else "–"
 
 
 def _steps(steps: int) -> str:
