@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing
+import os
 import re
 import resource
 import shutil
@@ -411,3 +412,58 @@ def test_a_full_disk_is_one_error_line_and_leaves_a_run_that_restarts(tmp_path):
     # The same command, with room on the disk, trains the run from its start.
     assert subprocess.run(command, capture_output=True).returncode == 0
     assert [int(r["update"]) for r in RunDirectory.open(run_dir).metrics_log().rows()] == [1, 2]
+
+
+# ------------------------------------------------------------------- a run's files are sacred
+def exit_code(argv: list[str]) -> int:
+    """The command's exit status, argparse's own checks (which exit from the parser) included."""
+    try:
+        return main(argv)
+    except SystemExit as exit_:
+        return int(exit_.code)
+
+
+@pytest.mark.slow
+def test_no_output_option_writes_into_a_run_directory(tmp_path, error_line):
+    """Every output flag refuses a path that is one of a run's files or lies in its directory,
+    with one error line, before anything is written; the run's files stay as they were."""
+    run = train(tiny_config(tmp_path / "run", method="ppo", steps=64))
+    before = {path: path.read_bytes() for path in run.path.rglob("*") if path.is_file()}
+    commands = [
+        ["report", str(run.path), "--out", str(run.path / "metrics.csv")],
+        ["report", str(run.path), "--out", str(run.path / "report.md")],
+        ["report", str(run.path), "--html", str(run.path / "site")],
+        ["plot", str(run.path), "--out", str(run.path / "events" / "curves.png")],
+        ["record", str(run.path), "--out", str(run.path / "config.json")],
+        ["sounds", "Pong", "--out", str(run.path / "sounds")],
+        ["sweep", "smoke", "--out", str(run.path)],
+    ]
+    for command in commands:
+        assert exit_code(command) == 2, command
+        assert f"lies in the run directory {run.path.resolve()}" in error_line(), command
+    after = {path: path.read_bytes() for path in run.path.rglob("*") if path.is_file()}
+    assert after == before
+
+
+def test_unusable_output_names_are_one_error_line(tmp_path, error_line):
+    sweep = tmp_path / "sweep"
+    sweep.mkdir()
+    read_only = tmp_path / "read-only"
+    read_only.mkdir()
+    read_only.chmod(0o500)
+    try:
+        cases = [
+            (["report", str(sweep), "--out", str(tmp_path / "report.png")], "name a .md file"),
+            (["plot", str(sweep), "--out", str(tmp_path / "curves.jpg")], "name a .png file"),
+            (["record", "--scripted", "--out", str(tmp_path / "a.gif")], "name a .mp4 file"),
+            (["report", str(sweep), "--out", str(read_only / "a" / "r.md")], "permission denied"),
+            (["report", str(sweep), "--html", str(read_only / "site")], "permission denied"),
+        ]
+        if os.geteuid() == 0:  # root writes anywhere: the permission cases cannot fail here
+            cases = cases[:3]
+        for command, message in cases:
+            assert exit_code(command) == 2, command
+            assert message in error_line(), command
+    finally:
+        read_only.chmod(0o700)
+    assert list(tmp_path.glob("*.png")) == list(tmp_path.glob("*.gif")) == []

@@ -9,6 +9,7 @@ import dataclasses
 import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +19,7 @@ from noisy_agents.errors import UserError
 from noisy_agents.experiments.aggregate import CURVE_KINDS, run_summary
 from noisy_agents.experiments.spec import preset_config, preset_files
 from noisy_agents.nn import DEVICES, PRECISIONS, select_device
+from noisy_agents.runs import check_output
 
 
 def parse_key_values(pairs: list[str], flag: str) -> dict[str, Any]:
@@ -63,22 +65,41 @@ def seed_int(text: str) -> int:
     return value
 
 
-def file_path(text: str) -> str:
-    """A file to write: a name, not empty and not an existing directory."""
-    if not text.strip():
-        raise argparse.ArgumentTypeError("expected a file name, got ''")
-    if Path(text).is_dir():
-        raise argparse.ArgumentTypeError(f"{text} is a directory; name a file in it")
-    return text
+def output_file(what: str, *suffixes: str) -> Callable[[str], str]:
+    """The argparse type of a file a command writes: a name, not an existing directory, not in
+    a run directory, with one of ``suffixes``, in a folder that can be written
+    (:func:`~noisy_agents.runs.check_output`)."""
+
+    def check(text: str) -> str:
+        if not text.strip():
+            raise argparse.ArgumentTypeError("expected a file name, got ''")
+        if Path(text).is_dir():
+            raise argparse.ArgumentTypeError(f"{text} is a directory; name a file in it")
+        try:
+            check_output(text, what, suffixes)
+        except UserError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+        return text
+
+    return check
 
 
-def directory_path(text: str) -> str:
-    """A directory to write into: not empty and not an existing file."""
-    if not text.strip():
-        raise argparse.ArgumentTypeError("expected a directory name, got ''")
-    if Path(text).is_file():
-        raise argparse.ArgumentTypeError(f"{text} is a file; name a directory")
-    return text
+def output_directory(what: str) -> Callable[[str], str]:
+    """The argparse type of a directory a command writes into: not empty, not an existing file,
+    not in a run directory, and writable."""
+
+    def check(text: str) -> str:
+        if not text.strip():
+            raise argparse.ArgumentTypeError("expected a directory name, got ''")
+        if Path(text).is_file():
+            raise argparse.ArgumentTypeError(f"{text} is a file; name a directory")
+        try:
+            check_output(text, what)
+        except UserError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+        return text
+
+    return check
 
 
 class ErrorLineParser(argparse.ArgumentParser):
@@ -397,7 +418,9 @@ def build_parser() -> argparse.ArgumentParser:
     record = commands.add_parser("record", help="MP4 with sound of the saved policy playing")
     record.add_argument("run_dir", nargs="?", help="a run directory (omit with --scripted)")
     record.add_argument("--scripted", action="store_true", help="a scripted Billiard rollout")
-    record.add_argument("--out", required=True, type=file_path, help="MP4 file")
+    record.add_argument(
+        "--out", required=True, type=output_file("the video", ".mp4"), help="MP4 file"
+    )
     record.add_argument("--steps", type=positive_int, default=600)
     record.add_argument("--seed", type=seed_int, default=0)
     record.set_defaults(run=run_record)
@@ -406,7 +429,9 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("preset", nargs="?", metavar="PRESET|FILE.yaml")
     sweep.add_argument("--list", action="store_true", help="list the shipped presets")
     sweep.add_argument(
-        "--out", type=directory_path, help="sweep directory (default runs/<sweep name>)"
+        "--out",
+        type=output_directory("the sweep directory"),
+        help="sweep directory (default runs/<sweep name>)",
     )
     sweep.add_argument("--address", help="join a Ray cluster (default: start a local Ray)")
     sweep.add_argument("--max-parallel", type=positive_int, help="runs at a time")
@@ -419,7 +444,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     plot = commands.add_parser("plot", help="learning curves of run directories (mean +- std)")
     plot.add_argument("run_dirs", nargs="+", metavar="DIR")
-    plot.add_argument("--out", required=True, type=file_path, help="PNG file")
+    plot.add_argument("--out", required=True, type=output_file("the plot", ".png"), help="PNG file")
     plot.add_argument("--kind", choices=("auto", *CURVE_KINDS), default="auto")
     plot.set_defaults(run=run_plot)
 
@@ -427,9 +452,11 @@ def build_parser() -> argparse.ArgumentParser:
         "report", help="markdown tables and plots of a sweep, or a web report with its sounds"
     )
     report.add_argument("sweep_dir")
-    report.add_argument("--out", type=file_path, help="markdown file")
+    report.add_argument("--out", type=output_file("the report", ".md"), help="markdown file")
     report.add_argument(
-        "--html", type=directory_path, help="web report directory (open its index.html)"
+        "--html",
+        type=output_directory("the web report"),
+        help="web report directory (open its index.html)",
     )
     report.add_argument(
         "--sounds",
@@ -458,7 +485,11 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument(
         "--precision", choices=PRECISIONS, default="float32", help="of this project's networks"
     )
-    bench.add_argument("--out", type=file_path, help="also write the table (markdown) to this file")
+    bench.add_argument(
+        "--out",
+        type=output_file("the benchmark table", ".md"),
+        help="also write the table (markdown) to this file",
+    )
     bench.set_defaults(run=run_bench)
 
     sounds = commands.add_parser(
@@ -474,7 +505,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--policy", default="random", help="random (default), or a run directory to play"
     )
     sounds.add_argument(
-        "--out", type=directory_path, default="sounds", help="output directory (default sounds/)"
+        "--out",
+        type=output_directory("the sound analysis"),
+        default="sounds",
+        help="output directory (default sounds/)",
     )
     sounds.set_defaults(run=run_sounds)
     return parser

@@ -382,6 +382,37 @@ def continue_run(
     return run, saved, True
 
 
+def enclosing_run(path: str | Path) -> Path | None:
+    """The run directory that ``path`` is or lies inside (a directory holding a run's
+    ``config.json``), if any; ``path`` need not exist."""
+    path = Path(path).resolve()
+    for candidate in (path, *path.parents):
+        if (candidate / "config.json").is_file() and (candidate / "metrics.csv").is_file():
+            return candidate
+    return None
+
+
+def check_output(path: str | Path, what: str, suffixes: tuple[str, ...] = ()) -> Path:
+    """``path`` as a place a command may write its output ``what`` to, or a :class:`UserError`
+    that names it and says why not: a path in a run directory (a run's files are written only
+    by the command that trains it), a suffix not in ``suffixes`` (when given), or a folder that
+    cannot be written (the nearest existing one, for a path not made yet)."""
+    path = Path(path)
+    run = enclosing_run(path)
+    if run is not None:
+        raise UserError(
+            f"{what} {path} lies in the run directory {run}, whose files only training writes: "
+            "write it elsewhere"
+        )
+    if suffixes and path.suffix.lower() not in suffixes:
+        raise UserError(f"{what} {path}: name a {' or '.join(suffixes)} file")
+    existing = next(p for p in (path.resolve(), *path.resolve().parents) if p.exists())
+    folder = existing if existing.is_dir() else existing.parent
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise UserError(f"{what} {path}: cannot write in {folder} (permission denied)")
+    return path
+
+
 def is_finished(run_dir: Path) -> bool:
     """Whether the run trained to its last step (its :data:`DONE_MARKER` file)."""
     return (run_dir / DONE_MARKER).is_file()
