@@ -188,7 +188,9 @@ def main() -> int:
     def stop(signum: int, _frame: object) -> None:
         stopped.set()
         if child is not None and child.poll() is None:
-            child.send_signal(signal.SIGINT)  # the sweep stops Ray; its runs resume next time
+            # SIGTERM, not SIGINT: a driver started in the background (nohup ... &) passes an
+            # ignored SIGINT on to its children. The sweep stops Ray; its runs resume next time.
+            child.send_signal(signal.SIGTERM)
 
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
@@ -199,7 +201,7 @@ def main() -> int:
             if stopped.is_set():
                 break
             worktree, python = prepare(queue, step)
-            log_file = logs / f"{step_name(step).replace(' ', '_')}.log"
+            log_file = logs / f"{step['sweep']}-{'-'.join(step.get('methods', ['all']))}.log"
             log(f"sweep {step_name(step)} from {worktree} (log: {log_file})")
             with open(log_file, "a") as out:
                 child = subprocess.Popen(

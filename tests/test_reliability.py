@@ -12,6 +12,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 import warnings
 from dataclasses import replace
 from pathlib import Path
@@ -467,3 +468,84 @@ def test_unusable_output_names_are_one_error_line(tmp_path, error_line):
     finally:
         read_only.chmod(0o700)
     assert list(tmp_path.glob("*.png")) == list(tmp_path.glob("*.gif")) == []
+
+
+@pytest.mark.slow
+def test_provenance_is_append_only_and_never_replaced_when_corrupt(tmp_path, capsys, error_line):
+    """A resume that trains nothing writes nothing to provenance.json; a corrupt file stops a
+    resume with one error line and stays as it was; the report calls it corrupt."""
+    run = train(tiny_config(tmp_path / "run", method="ppo", steps=128, checkpoint_every=1))
+    before = run.provenance_path.read_bytes()
+    assert main(["resume", str(run.path), "--no-progress"]) == 0
+    assert "already finished" in capsys.readouterr().out
+    assert run.provenance_path.read_bytes() == before  # no resume entry for nothing trained
+
+    # Stopped after update 1: a resume would train, but the file it appends to is corrupt.
+    (run.checkpoints / "update_000001.pt").replace(run.latest_checkpoint)
+    (run.path / "done").unlink()
+    run.provenance_path.write_text('{"git_commit": "abc", "resum')
+    assert main(["resume", str(run.path), "--no-progress"]) == 2
+    assert "provenance.json is corrupt (JSONDecodeError" in error_line()
+    assert run.provenance_path.read_text() == '{"git_commit": "abc", "resum'
+    assert int(run.metrics_log().rows()[-1]["update"]) == 2  # nothing trained either
+
+    report = tmp_path / "report.md"
+    assert main(["report", str(run.path), "--out", str(report)]) == 0
+    assert "a corrupt `provenance.json` in 1 run" in report.read_text()
+
+
+def wait_for_rows(metrics: Path, rows: int, process: subprocess.Popen) -> None:
+    """Until ``metrics`` holds ``rows`` data rows (a run that checkpointed that many updates)."""
+    deadline = time.monotonic() + 180
+    while not (metrics.exists() and len(metrics.read_text().splitlines()) > rows):
+        assert process.poll() is None, process.communicate()
+        assert time.monotonic() < deadline, "timed out waiting for the run's updates"
+        time.sleep(0.2)
+
+
+@pytest.mark.slow
+def test_sigterm_stops_train_and_sweep_with_one_line_that_says_how_to_go_on(tmp_path):
+    """`kill` (SIGTERM) stops a training run and a sweep driver as Ctrl-C does: exit 143, one
+    line naming the real run directory (or the sweep command), no Ray stack dump, and the
+    run goes on from its checkpoint."""
+    run_dir = tmp_path / "run"
+    small = ["--env", "Pong", "--method", "ppo", "--num-envs", "2", "--rollout-steps", "32",
+             "--torch-threads", "1", "--no-progress"]  # fmt: skip
+    command = [sys.executable, "-m", "noisy_agents", "train", *small, "--steps", "4096"]
+    train_process = subprocess.Popen(
+        [*command, "--run-dir", str(run_dir)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+        text=True,
+    )  # fmt: skip
+    wait_for_rows(run_dir / "metrics.csv", 2, train_process)
+    train_process.send_signal(signal.SIGTERM)
+    _, err = train_process.communicate(timeout=60)
+    assert train_process.returncode == 143, err
+    assert err.strip().splitlines()[-1] == (
+        f"terminated (SIGTERM): 'noisy-agents resume {run_dir}' continues from the last checkpoint"
+    )
+    assert main(["resume", str(run_dir), "--no-progress", "--torch-threads", "1"]) == 0
+
+    sweep_file = tmp_path / "sweep.yaml"
+    sweep_file.write_text(
+        "envs: [Pong]\nmethods: [ppo]\nseeds: [0]\ntrain: {steps: 4096, num_envs: 2, "
+        "rollout_steps: 32, vectorization: sync}\n"
+    )
+    out = tmp_path / "sweep"
+    sweep = subprocess.Popen(
+        [sys.executable, "-m", "noisy_agents", "sweep", str(sweep_file), "--out", str(out)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    wait_for_rows(out / "Pong" / "ppo" / "seed0" / "metrics.csv", 2, sweep)
+    sweep.send_signal(signal.SIGTERM)
+    _, err = sweep.communicate(timeout=120)
+    assert sweep.returncode == 143, err
+    assert "*** SIGTERM received" not in err
+    assert (
+        err.strip()
+        .splitlines()[-1]
+        .startswith(
+            f"terminated (SIGTERM): 'noisy-agents sweep {sweep_file} --out {out}' goes on where it "
+            "stopped"
+        )
+    )
+    assert (out / "Pong" / "ppo" / "seed0" / "checkpoints" / "latest.pt").exists()

@@ -685,3 +685,16 @@ def test_every_run_records_its_code_libraries_and_machine(tmp_path):
     assert provenance["device"] == "cpu" and provenance["resumes"] == []
     assert provenance["warmup_steps"] == 0
     assert provenance["package_version"] == noisy_agents.__version__
+
+
+@pytest.mark.slow
+def test_the_next_line_suggests_the_event_gallery_only_to_a_run_that_has_events(tmp_path):
+    from noisy_agents.experiments.aggregate import run_summary
+
+    ppo = train(tiny_config(tmp_path / "ppo", method="ppo", steps=64))
+    aep = train(tiny_config(tmp_path / "aep", method="aep", steps=128, reward_options=TINY_AEP))
+    ppo_next = run_summary(ppo.path).splitlines()[-1]
+    assert ppo_next.startswith(f"next: noisy-agents evaluate {ppo.path}")
+    assert "noisy-agents events" not in ppo_next
+    assert f"noisy-agents events {aep.path}" in run_summary(aep.path).splitlines()[-1]
+    assert main(["events", str(aep.path)]) == 0  # what it suggests works

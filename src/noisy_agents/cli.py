@@ -15,7 +15,7 @@ from typing import Any
 
 from noisy_agents import __version__
 from noisy_agents.config import CHOICES, MAX_SEED, POSITIVE_INTS, TrainConfig, check_torch_threads
-from noisy_agents.errors import UserError
+from noisy_agents.errors import Terminated, UserError, sigterm_received, stop_on_sigterm
 from noisy_agents.experiments.aggregate import CURVE_KINDS, run_summary
 from noisy_agents.experiments.spec import preset_config, preset_files
 from noisy_agents.nn import DEVICES, PRECISIONS, select_device
@@ -219,6 +219,7 @@ def run_train(args: argparse.Namespace) -> int:
     if note:
         print(f"note: {note}", file=sys.stderr)
     print(f"run directory: {run.path}")
+    args.go_on = f"'noisy-agents resume {run.path}' continues from the last checkpoint"
     # A run stopped before its first checkpoint leaves a directory this command starts afresh.
     trainer.train()
     print(run_summary(run.path))
@@ -244,6 +245,7 @@ def run_resume(args: argparse.Namespace) -> int:
         print(f"resuming {run.path} at update {trainer.update} ({trainer.global_step} steps)")
     else:
         print(f"{run.path} stopped before its first checkpoint: starting it afresh")
+    args.go_on = f"'noisy-agents resume {run.path}' continues from the last checkpoint"
     trainer.train()
     print(run_summary(run.path))
     return 0
@@ -300,6 +302,10 @@ def run_sweep(args: argparse.Namespace) -> int:
     from noisy_agents.experiments.sweep import run_sweep as run
 
     out = Path(args.out) if args.out else Path("runs") / sweep.name
+    args.go_on = (
+        f"'noisy-agents sweep {args.preset} --out {out}' goes on where it stopped (finished "
+        "runs are skipped, the others resume from their checkpoints)"
+    )
     summary = run(
         sweep,
         out,
@@ -520,14 +526,16 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 0
+    stop_on_sigterm()
     try:
         return args.run(args)
     except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(
-            "interrupted: 'noisy-agents resume RUN_DIR' continues from the last checkpoint",
-            file=sys.stderr,
-        )
-        return 130
+    except KeyboardInterrupt as exc:
+        # How to go on, from the command that was stopped (train, resume, sweep), or nothing.
+        hint = getattr(args, "go_on", None)
+        terminated = isinstance(exc, Terminated) or sigterm_received.is_set()
+        what = "terminated (SIGTERM)" if terminated else "interrupted"
+        print(f"{what}: {hint}" if hint else what, file=sys.stderr)
+        return 143 if terminated else 130

@@ -1,4 +1,10 @@
-"""The one exception type that the command line turns into an ``error:`` line and exit status 2."""
+"""The one exception type that the command line turns into an ``error:`` line and exit status 2,
+and the stop that SIGTERM raises."""
+
+import contextlib
+import signal
+import threading
+from collections.abc import Iterator
 
 
 class UserError(Exception):
@@ -6,3 +12,38 @@ class UserError(Exception):
 
     The message is one line that says what is wrong and what to do about it.
     """
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (``kill``, a scheduler's time limit), raised as Ctrl-C is, so that every command
+    stops the same way: checkpoints kept, one line printed."""
+
+
+#: Set once SIGTERM arrived: libraries that catch the raised stop (Ray's ``ray.wait``) may
+#: turn it into a plain KeyboardInterrupt.
+sigterm_received = threading.Event()
+
+
+def _terminate(signum: int, frame: object) -> None:
+    sigterm_received.set()
+    raise Terminated
+
+
+def stop_on_sigterm() -> None:
+    """Make SIGTERM raise :class:`Terminated` in the main thread. Call it again after a library
+    installs its own handler (Ray's, which dumps a C++ stack trace and exits)."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminate)
+
+
+@contextlib.contextmanager
+def stops_deferred() -> Iterator[None]:
+    """Hold Ctrl-C and SIGTERM until the block ends (a checkpoint being written): a stop that
+    arrives inside a library's native code can come out as another error (torch.save's
+    RuntimeError), and the write is short."""
+    stops = {signal.SIGINT, signal.SIGTERM}
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, stops)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)

@@ -31,7 +31,7 @@ import torch
 import torch.utils.serialization
 
 from noisy_agents.config import TrainConfig
-from noisy_agents.errors import UserError
+from noisy_agents.errors import UserError, stops_deferred
 
 #: The file the trainer writes into a run directory whose run trained to its last step.
 DONE_MARKER = "done"
@@ -114,6 +114,10 @@ def _format(value: Any) -> Any:
     if isinstance(value, float):
         return "nan" if math.isnan(value) else f"{value:.6g}"
     return value
+
+
+class CorruptProvenanceError(UserError):
+    """A run's ``provenance.json`` exists but cannot be read."""
 
 
 class RunDirectory:
@@ -225,17 +229,28 @@ class RunDirectory:
         os.replace(temporary, self.provenance_path)
 
     def provenance(self) -> dict[str, Any] | None:
-        """``provenance.json``, or ``None`` for a run that has none (it predates them) or whose
-        file is unreadable."""
+        """``provenance.json``, or ``None`` for a run that has none (it predates them); raises
+        :class:`CorruptProvenanceError` for a file that is there but unreadable, which no command
+        replaces."""
+        if not self.provenance_path.exists():
+            return None
         try:
             provenance = json.loads(self.provenance_path.read_text())
-        except (OSError, json.JSONDecodeError):
-            return None
-        return provenance if isinstance(provenance, dict) else None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            reason = f"{type(exc).__name__}: {str(exc)[:80]}"
+        else:
+            if isinstance(provenance, dict):
+                return provenance
+            reason = f"a JSON {type(provenance).__name__}, not an object"
+        raise CorruptProvenanceError(
+            f"{self.provenance_path} is corrupt ({reason}); nothing rewrites it: restore it "
+            "from a backup or git, or move it aside to go on without the run's provenance"
+        )
 
     def record_resume(self, resume: dict[str, Any]) -> None:
         """Add a resume (``noisy_agents.provenance.resume_record``) to ``provenance.json``; a
-        run without one gets a file that says its start was not recorded."""
+        run without one gets a file that says its start was not recorded. Only a resume that
+        trains records one."""
         provenance = self.provenance() or {"started": None, "resumes": []}
         provenance.setdefault("resumes", []).append(resume)
         self.write_provenance(provenance)
@@ -281,9 +296,10 @@ class RunDirectory:
         Syncing ``latest.pt`` after every update cost 80-400 ms of Disagreement's 4.6 s
         iteration (191 MB)."""
         try:
-            _atomic_torch_save(state, self.latest_checkpoint, durable=False)
-            if periodic:
-                _atomic_torch_save(state, self.checkpoints / f"update_{update:06d}.pt")
+            with stops_deferred():
+                _atomic_torch_save(state, self.latest_checkpoint, durable=False)
+                if periodic:
+                    _atomic_torch_save(state, self.checkpoints / f"update_{update:06d}.pt")
         except (OSError, RuntimeError) as exc:
             raise UserError(
                 f"cannot write a checkpoint in {self.checkpoints} ({_write_error(exc)}); the last "

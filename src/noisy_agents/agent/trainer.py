@@ -49,7 +49,7 @@ from noisy_agents.envs import available_cores, env_seeds, make
 from noisy_agents.errors import UserError
 from noisy_agents.nn import FRAME_DTYPES, select_device
 from noisy_agents.provenance import resume_record, run_provenance
-from noisy_agents.rewards import EnvSpec, make_reward, reward_class
+from noisy_agents.rewards import EnvSpec, Transitions, make_reward, reward_class
 from noisy_agents.rewards.pipeline import IntrinsicRewardPipeline, NonFiniteError, clip_extrinsic
 from noisy_agents.runs import RunDirectory
 from noisy_agents.tracking import WandbTracker, make_tracker
@@ -157,9 +157,12 @@ class Trainer:
         #: Random-action steps of the reward module's warm-up, before step 0 (not in global_step).
         self.warmup_steps = 0
         self.recent_returns: deque[float] = deque(maxlen=RETURN_WINDOW)
+        #: The resume to add to provenance.json once this trainer trains (None: a fresh run).
+        self._resume: dict[str, Any] | None = None
         if resume:
+            run.provenance()  # a corrupt file stops the resume before anything is written
             exact_reason = self._restore(run.load_checkpoint())
-            run.record_resume(resume_record(self.update, self.global_step, exact_reason))
+            self._resume = resume_record(self.update, self.global_step, exact_reason)
         else:
             self.collector.start(self.envs.reset()[0])
         self.metrics_log = run.metrics_log()
@@ -197,6 +200,8 @@ class Trainer:
             dynamic_ncols=True,
         )
         try:
+            if self._resume is not None and not self.finished:  # a finished run trains nothing
+                self.run.record_resume(self._resume)
             if self.update == 0:
                 self._warm_up()
             self.tracker = make_tracker(
@@ -227,7 +232,7 @@ class Trainer:
                 # 3. Advantages and PPO, unless the rollout was acted at random.
                 losses: dict[str, float] = {}
                 if not acting_randomly:
-                    losses = self._ppo(rollout, intrinsic)
+                    losses = self._ppo(rollout, batch, intrinsic)
                 self.update += 1
 
                 # 4. Log and checkpoint.
@@ -291,8 +296,11 @@ class Trainer:
             raise UserError(f"method '{config.method}' still asks for random actions")
         self.run.write_provenance(run_provenance(config, self.device, self.warmup_steps))
 
-    def _ppo(self, rollout: Rollout, intrinsic: torch.Tensor) -> dict[str, float]:
-        """GAE per value stream, their weighted advantages, and the PPO update."""
+    def _ppo(
+        self, rollout: Rollout, batch: Transitions, intrinsic: torch.Tensor
+    ) -> dict[str, float]:
+        """GAE per value stream, their weighted advantages, and the PPO update on ``batch``'s
+        frames (converted once for the reward module and PPO alike)."""
         T, E = rollout.actions.shape
         values = {head: head_values.cpu() for head, head_values in rollout.values.items()}
         next_image, _ = self.collector.observation
@@ -321,7 +329,7 @@ class Trainer:
             advantages += stream.advantage_coef * adv
             returns[stream.head] = ret.reshape(-1).to(self.device)
             fit[f"explained_variance_{stream.head}"] = explained_variance(values[stream.head], ret)
-        frames = rollout.transitions().frames(self.device, FRAME_DTYPES[self.config.precision])
+        frames = batch.frames(self.device, FRAME_DTYPES[self.config.precision])
         losses = ppo_update(
             self.policy,
             self.optimizer,

@@ -23,7 +23,13 @@ import numpy as np
 
 from noisy_agents.config import TrainConfig
 from noisy_agents.errors import UserError
-from noisy_agents.runs import EPISODE_COLUMNS, CsvLog, RunDirectory, is_finished
+from noisy_agents.runs import (
+    EPISODE_COLUMNS,
+    CorruptProvenanceError,
+    CsvLog,
+    RunDirectory,
+    is_finished,
+)
 
 #: What a game's runs are scored on, per episode: the first of these every run logs. Billiard
 #: logs ``agent_object_contacts`` (the paper's claim: the agent interacts with objects) and
@@ -102,15 +108,23 @@ def find_run_dirs(paths: Iterable[Path]) -> list[Path]:
     return found
 
 
+#: The key of a :class:`RunData` provenance that stands for a corrupt ``provenance.json``.
+CORRUPT = "corrupt"
+
+
 def load_run(path: Path) -> RunData:
     """Read one run directory."""
     run = RunDirectory.open(path)
+    try:
+        provenance = run.provenance()
+    except CorruptProvenanceError as exc:
+        provenance = {CORRUPT: str(exc)}
     return RunData(
         path=path,
         config=run.config(),
         metrics=_columns(run.metrics_log()),
         episodes=_columns(run.episodes_log()),
-        provenance=run.provenance(),
+        provenance=provenance,
     )
 
 
@@ -325,8 +339,10 @@ def run_summary(path: Path) -> str:
             f"  extrinsic return: {np.mean(recent):.1f} over the last {len(recent)} of "
             f"{len(returns)} episodes (best {np.max(returns):.1f})"
         )
-    lines.append(
-        f"next: noisy-agents evaluate {path}  |  noisy-agents events {path}  |  "
-        f"tensorboard --logdir {path / 'tb'}"
-    )
+    # Only the commands that work for this run: the gallery needs phase 2's event examples.
+    commands = [f"noisy-agents evaluate {path}"]
+    if (path / "events" / "examples.npz").exists():
+        commands.append(f"noisy-agents events {path}")
+    commands.append(f"tensorboard --logdir {path / 'tb'}")
+    lines.append("next: " + "  |  ".join(commands))
     return "\n".join(lines)

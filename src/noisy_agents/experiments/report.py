@@ -18,6 +18,7 @@ import numpy as np
 
 from noisy_agents.errors import UserError
 from noisy_agents.experiments.aggregate import (
+    CORRUPT,
     FINAL_FRACTION,
     METRICS,
     RunData,
@@ -688,12 +689,15 @@ def _provenance(runs: Iterable[RunData]) -> str:
     """One line on what trained ``runs``: their commits and CPU models, uncommitted changes,
     inexact resumes, library or precision differences, and the runs that record none."""
     runs = list(runs)
-    recorded = [run for run in runs if run.provenance is not None]
+    corrupt = [run.name for run in runs if run.provenance and CORRUPT in run.provenance]
+    recorded = [run for run in runs if run.provenance and CORRUPT not in run.provenance]
     missing = [run.name for run in runs if run.provenance is None]
     if not recorded:
+        why = [f"{_names(missing)} predate it"] if missing else []
+        why += [f"a corrupt `provenance.json` in {_names(corrupt)}"] if corrupt else []
         return (
-            f"Provenance: none of the {len(runs)} runs has a `provenance.json` (they predate "
-            "it): their code versions and resumes are unknown."
+            f"Provenance: none of the {len(runs)} runs has a readable `provenance.json` "
+            f"({'; '.join(why)}): their code versions and resumes are unknown."
         )
     commits: Counter[str] = Counter()
     cpus: Counter[str] = Counter()
@@ -747,9 +751,15 @@ def _provenance(runs: Iterable[RunData]) -> str:
     parts += _differences(recorded)
     if missing:
         parts.append(f"no `provenance.json` (they predate it) in the other {_names(missing)}")
+    if corrupt:
+        parts.append(f"a corrupt `provenance.json` in {_names(corrupt)}")
     # Commas between short parts ("commit abc1234, clean, no inexact resume"), else semicolons.
     joined = ("; " if any("," in part or "(" in part for part in parts) else ", ").join(parts)
-    whose = f"all {len(runs)} runs" if not missing else f"{len(recorded)} of {len(runs)} runs"
+    whose = (
+        f"all {len(runs)} runs"
+        if len(recorded) == len(runs)
+        else f"{len(recorded)} of {len(runs)} runs"
+    )
     return f"Provenance: {whose}: {joined}."
 
 

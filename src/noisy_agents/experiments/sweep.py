@@ -28,7 +28,7 @@ from pathlib import Path
 import ray
 
 from noisy_agents.config import TrainConfig
-from noisy_agents.errors import UserError
+from noisy_agents.errors import UserError, stop_on_sigterm
 from noisy_agents.experiments.spec import RunSpec, Sweep, reusable_run
 from noisy_agents.runs import RunDirectory, continue_run
 
@@ -280,10 +280,12 @@ def _connect(address: str | None, max_parallel: int | None, cpus_per_run: int) -
             log_to_driver=False,
             logging_level=logging.WARNING,
         )
+        stop_on_sigterm()  # Ray's handler dumps a C++ stack trace; ours stops in one line
     else:
         _check_reachable(address)
         try:
             ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
+            stop_on_sigterm()
         except ConnectionError as exc:
             raise UserError(
                 f"cannot reach a Ray cluster at {address} ({exc}); start one with "
