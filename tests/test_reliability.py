@@ -549,3 +549,38 @@ def test_sigterm_stops_train_and_sweep_with_one_line_that_says_how_to_go_on(tmp_
         )
     )
     assert (out / "Pong" / "ppo" / "seed0" / "checkpoints" / "latest.pt").exists()
+
+
+def test_a_bool_is_never_taken_for_an_integer_nor_a_float_for_one(tmp_path, error_line):
+    """One checker (`noisy_agents.checks`) for every way in: a sweep file, --env-option,
+    --reward-option and a run's config.json."""
+    sweep = tmp_path / "sweep.yaml"
+    sweep.write_text("envs: [Pong]\nmethods: [ppo]\ntrain: {steps: 64, num_envs: yes}\n")
+    assert main(["sweep", str(sweep), "--out", str(tmp_path / "out")]) == 2
+    assert "--num-envs must be a positive integer, got True" in error_line()
+    base = ["train", "--steps", "64", "--num-envs", "2", "--rollout-steps", "32", "--no-progress"]
+    cases = [
+        (
+            ["--env", "Billiard", "--env-option", "num_objects=True"],
+            "num_objects must be an integer",
+        ),
+        (
+            ["--env", "Billiard", "--env-option", "agent_speed=True"],
+            "agent_speed must be a positive",
+        ),
+        (["--env", "Pong", "--env-option", "noop_max=2.0"], "noop_max must be an integer >= 0"),
+        (["--method", "aep", "--reward-option", "max_clusters=True"], "takes an integer"),
+        (["--method", "aep", "--reward-option", "max_clusters=8.0"], "takes an integer"),
+        (["--method", "aep", "--reward-option", "novelty_threshold=True"], "takes a number"),
+    ]
+    for flags, message in cases:
+        run_dir = tmp_path / "runs" / str(len(flags) + hash(message) % 1000)
+        assert main([*base, *flags, "--run-dir", str(run_dir)]) == 2, flags
+        assert message in error_line(), flags
+        assert not run_dir.exists(), flags
+    config = TrainConfig(env="Pong", method="ppo", steps=64, num_envs=2, rollout_steps=32)
+    run = RunDirectory.create(tmp_path / "run", config)
+    saved = json.loads(run.config_path.read_text())
+    run.config_path.write_text(json.dumps({**saved, "num_envs": True}))
+    assert main(["resume", str(run.path), "--no-progress"]) == 2
+    assert "must be a positive integer, got True" in error_line()

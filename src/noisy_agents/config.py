@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from noisy_agents.checks import is_integer, is_number
 from noisy_agents.envs import VECTORIZATION_MODES, resolved_env_options
 from noisy_agents.errors import UserError
 from noisy_agents.nn import DEVICES, PRECISIONS
@@ -141,19 +142,17 @@ class TrainConfig:
         """Raise :class:`UserError` for values no run can use."""
         for name in POSITIVE_INTS:
             value = getattr(self, name)
-            if not isinstance(value, int) or value <= 0:
+            if not is_integer(value) or value <= 0:
                 raise UserError(
                     f"--{name.replace('_', '-')} must be a positive integer, got {value}"
                 )
-        if not isinstance(self.seed, int) or not 0 <= self.seed <= MAX_SEED:
+        if not is_integer(self.seed) or not 0 <= self.seed <= MAX_SEED:
             raise UserError(f"--seed must be an integer in [0, 2**32 - 1], got {self.seed}")
         for name, low, high, low_open in FLOAT_RANGES:
             value = getattr(self, name)
             flag = f"--{name.replace('_', '-')}"
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise UserError(f"{flag} must be a number, got {value!r}")
-            if not math.isfinite(value):
-                raise UserError(f"{flag} must be a finite number, got {value}")
+            if not is_number(value):
+                raise UserError(f"{flag} must be a finite number, got {value!r}")
             below = value <= low if low_open else value < low
             if below or value > high:
                 opening = "(" if low_open else "["
@@ -162,7 +161,7 @@ class TrainConfig:
             value = getattr(self, name)
             if value not in choices:
                 raise UserError(f"--{name} must be one of {', '.join(choices)}, got {value!r}")
-        if not isinstance(self.keep_checkpoints, int) or self.keep_checkpoints < 0:
+        if not is_integer(self.keep_checkpoints) or self.keep_checkpoints < 0:
             raise UserError(
                 f"--keep-checkpoints must be an integer >= 0, got {self.keep_checkpoints}"
             )
@@ -279,7 +278,7 @@ def check_torch_threads(threads: Any) -> None:
     """Raise :class:`UserError` unless ``threads`` is 0 (one per core) or at most the machine's
     cores (more only oversubscribe them, and a huge number fails to start its threads)."""
     cores = os.cpu_count() or 1
-    if not isinstance(threads, int) or isinstance(threads, bool) or not 0 <= threads <= cores:
+    if not is_integer(threads) or not 0 <= threads <= cores:
         raise UserError(
             f"--torch-threads must be an integer in [0, {cores}] (0: one per core; this machine "
             f"has {cores}), got {threads}"

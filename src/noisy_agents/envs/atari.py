@@ -23,6 +23,7 @@ from ale_py.env import AtariEnv
 from gymnasium import spaces
 from typing_extensions import override
 
+from noisy_agents.checks import is_integer, is_number
 from noisy_agents.envs.hearing import audio_to_float, hearing
 from noisy_agents.errors import UserError
 
@@ -125,11 +126,11 @@ def make_atari_env(
         render_mode: ``"rgb_array"`` for colour frames from ``render()`` (videos).
     """
     for name, value in (("frame_skip", frame_skip), ("max_episode_steps", max_episode_steps)):
-        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+        if not is_integer(value) or value < 1:
             raise UserError(f"env option {name} must be a positive integer, got {value!r}")
-    if not isinstance(noop_max, int) or isinstance(noop_max, bool) or noop_max < 0:
+    if not is_integer(noop_max) or noop_max < 0:
         raise UserError(f"env option noop_max must be an integer >= 0, got {noop_max!r}")
-    if isinstance(sticky_actions, bool) or not 0.0 <= sticky_actions <= 1.0:
+    if not is_number(sticky_actions) or not 0.0 <= sticky_actions <= 1.0:
         raise UserError(f"env option sticky_actions must be in [0, 1], got {sticky_actions!r}")
     env: gym.Env = AtariEnv(
         game=game,

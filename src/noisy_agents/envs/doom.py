@@ -27,6 +27,7 @@ import gymnasium as gym
 import numpy as np
 from typing_extensions import override
 
+from noisy_agents.checks import is_integer
 from noisy_agents.envs.hearing import hearing
 from noisy_agents.errors import UserError
 
@@ -145,14 +146,12 @@ def make_doom_env(
             f"got {sample_rate!r}"
         )
     if max_episode_steps is not None and (
-        isinstance(max_episode_steps, bool)
-        or not isinstance(max_episode_steps, int)
-        or max_episode_steps < 1
+        not is_integer(max_episode_steps) or max_episode_steps < 1
     ):
         raise UserError(
             f"env option max_episode_steps must be a positive integer, got {max_episode_steps!r}"
         )
-    if skill is not None and skill not in (1, 2, 3, 4, 5):
+    if skill is not None and not (is_integer(skill) and 1 <= skill <= 5):
         raise UserError(f"env option skill must be an integer from 1 to 5, got {skill!r}")
     if render_mode not in (None, "rgb_array"):
         raise UserError(f"env option render_mode must be None or 'rgb_array', got {render_mode!r}")

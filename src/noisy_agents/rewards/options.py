@@ -4,12 +4,12 @@ default and a one-line doc, checked when it is built (``--reward-option KEY=VALU
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
 from typing_extensions import override
 
+from noisy_agents.checks import fits_type
 from noisy_agents.errors import UserError
 from noisy_agents.nn import PRECISIONS
 
@@ -67,19 +67,12 @@ class RewardOptions:
             )
         for key, value in values.items():
             default = defaults[key]
-            expected = type(default)
-            fits = isinstance(value, expected) and isinstance(value, bool) == isinstance(
-                default, bool
-            )
-            if expected is float and isinstance(value, int) and not isinstance(value, bool):
-                fits = True
-            if not fits:
+            if not fits_type(value, default):
+                finite = " (finite)" if isinstance(default, float) else ""
                 raise UserError(
-                    f"option {key} of method '{method}' takes {TYPE_NAMES[expected]} "
-                    f"(default {default!r}), got {value!r}"
+                    f"option {key} of method '{method}' takes {TYPE_NAMES[type(default)]}"
+                    f"{finite} (default {default!r}), got {value!r}"
                 )
-            if isinstance(value, float) and not math.isfinite(value):
-                raise UserError(f"option {key} of method '{method}' must be finite, got {value}")
         return cls(**values)
 
 

@@ -11,6 +11,7 @@ import numpy as np
 from gymnasium import spaces
 from typing_extensions import override
 
+from noisy_agents.checks import is_integer, is_number
 from noisy_agents.envs.physics.impact_sound import ImpactSynth, pair_contact_time
 from noisy_agents.envs.physics.materials import OBJECT_MATERIALS
 from noisy_agents.envs.physics.world import TIME_STEP_S, BilliardWorld, Collision
@@ -192,7 +193,7 @@ def _check_options(
     render_mode: str | None,
     render_size: tuple[int, int],
 ) -> None:
-    if not isinstance(num_objects, int) or not 1 <= num_objects <= MAX_OBJECTS:
+    if not is_integer(num_objects) or not 1 <= num_objects <= MAX_OBJECTS:
         raise UserError(
             f"num_objects must be an integer from 1 to {MAX_OBJECTS}, got {num_objects!r}"
         )
@@ -205,9 +206,9 @@ def _check_options(
         raise UserError(
             f"unknown material {unknown[0]!r}; use names from {', '.join(OBJECT_MATERIALS)}"
         )
-    if not isinstance(max_episode_steps, int) or max_episode_steps < 1:
+    if not is_integer(max_episode_steps) or max_episode_steps < 1:
         raise UserError(f"max_episode_steps must be a positive integer, got {max_episode_steps!r}")
-    if not agent_speed > 0:
+    if not is_number(agent_speed) or not agent_speed > 0:
         raise UserError(f"agent_speed must be a positive speed in m/s, got {agent_speed!r}")
     if render_mode not in (None, *BilliardEnv.metadata["render_modes"]):
         raise UserError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
