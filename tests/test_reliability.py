@@ -584,3 +584,20 @@ def test_a_bool_is_never_taken_for_an_integer_nor_a_float_for_one(tmp_path, erro
     run.config_path.write_text(json.dumps({**saved, "num_envs": True}))
     assert main(["resume", str(run.path), "--no-progress"]) == 2
     assert "must be a positive integer, got True" in error_line()
+
+
+def test_checks_come_before_the_first_side_effect(tmp_path, error_line, monkeypatch):
+    """A first rollout larger than the whole budget, and --track wandb without wandb, are one
+    error line before any env is built or directory made."""
+    base = ["train", "--env", "Pong", "--method", "ppo", "--no-progress"]
+    run_dir = tmp_path / "run"
+    argv = [*base, "--num-envs", "100000", "--steps", "2048", "--run-dir", str(run_dir)]
+    assert main(argv) == 2
+    assert "--steps 2,048 is less than one rollout (128 steps x 100,000 envs" in error_line()
+    assert not run_dir.exists()
+    monkeypatch.setitem(sys.modules, "wandb", None)  # as if wandb were not installed
+    monkeypatch.setattr("importlib.util.find_spec", lambda name, *a: None)
+    argv = [*base, "--steps", "64", "--num-envs", "2", "--rollout-steps", "32", "--track", "wandb"]
+    assert main([*argv, "--run-dir", str(run_dir)]) == 2
+    assert "--track wandb needs the wandb package" in error_line()
+    assert not run_dir.exists()

@@ -204,20 +204,23 @@ def method_options_help(method: str) -> str:
 def run_train(args: argparse.Namespace) -> int:
     from noisy_agents.agent.trainer import Trainer
     from noisy_agents.runs import RunDirectory
+    from noisy_agents.tracking import check_tracker
 
     if args.help_options:
         print(method_options_help(args.method or TrainConfig.method))
         return 0
     config = config_from_args(args)
+    config.validate()
+    check_tracker(config.track)
+    note = config.steps_note()
+    if note:  # before anything is built: the rounding is the user's to know first
+        print(f"note: {note}", file=sys.stderr)
     run = RunDirectory.create(config.run_dir, config)
     try:
         trainer = Trainer(config, run)
     except UserError:
         run.discard()  # an env or method that does not build leaves no run behind
         raise
-    note = config.steps_note()
-    if note:
-        print(f"note: {note}", file=sys.stderr)
     print(f"run directory: {run.path}")
     args.go_on = f"'noisy-agents resume {run.path}' continues from the last checkpoint"
     # A run stopped before its first checkpoint leaves a directory this command starts afresh.

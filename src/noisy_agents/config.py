@@ -165,6 +165,12 @@ class TrainConfig:
             raise UserError(
                 f"--keep-checkpoints must be an integer >= 0, got {self.keep_checkpoints}"
             )
+        if self.batch_size > self.steps:
+            raise UserError(
+                f"--steps {self.steps:,} is less than one rollout ({self.rollout_steps} steps x "
+                f"{self.num_envs:,} envs = {self.batch_size:,} agent steps): raise --steps or "
+                "lower --num-envs or --rollout-steps"
+            )
         if self.batch_size % self.num_minibatches:
             raise UserError(
                 f"rollout_steps x num_envs ({self.batch_size}) must be divisible by "

@@ -11,6 +11,7 @@ imported otherwise.
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import os
 import secrets
@@ -72,12 +73,20 @@ class WandbTracker:
         self.run.finish()
 
 
+def check_tracker(kind: str) -> None:
+    """Raise :class:`UserError` for a ``--track`` that cannot start here (an unknown name, or
+    wandb not installed), before anything is created."""
+    if kind not in TRACKERS:
+        raise UserError(f"--track must be one of {', '.join(TRACKERS)}, got '{kind}'")
+    if kind == "wandb" and importlib.util.find_spec("wandb") is None:
+        raise UserError("--track wandb needs the wandb package: pip install 'noisy-agents[track]'")
+
+
 def make_tracker(
     kind: str, run_dir: Path, config: dict[str, Any], provenance: dict[str, Any]
 ) -> WandbTracker | None:
     """The tracker ``--track`` names, or ``None`` for ``none``."""
-    if kind not in TRACKERS:
-        raise UserError(f"--track must be one of {', '.join(TRACKERS)}, got '{kind}'")
+    check_tracker(kind)
     if kind == "none":
         return None
     return WandbTracker(run_dir, config, provenance)
