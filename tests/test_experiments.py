@@ -666,7 +666,8 @@ def test_config_json_records_every_option_and_comparisons_use_resolved_values(tm
 def test_sweep_yaml_reads_exponent_floats_as_flags_do(tmp_path):
     path = tmp_path / "sweep.yaml"
     path.write_text(
-        "envs: [Pong]\nmethods: [rnd]\ntrain:\n  learning_rate: 1e-4\n  steps: 64\n"
+        "envs: [Pong]\nmethods: [rnd]\ntrain:\n  learning_rate: 1e-4\n  steps: 64\n  num_envs: 2\n"
+        "  rollout_steps: 32\n"
         "  reward_options: {learning_rate: 5E-5}\n"
     )
     (run,) = load_sweep(str(path)).runs

@@ -129,7 +129,8 @@ def test_unknown_sample_rate_is_an_error(wall_beep):
 
 def test_cli_refuses_an_env_without_its_keys_before_creating_anything(wall_beep, tmp_path, capsys):
     run_dir = tmp_path / "run"
-    code = main(["train", "--env", "WallBeep-v0", "--steps", "64", "--run-dir", str(run_dir)])
+    small = ["--steps", "64", "--num-envs", "1", "--rollout-steps", "64"]
+    code = main(["train", "--env", "WallBeep-v0", *small, "--run-dir", str(run_dir)])
     assert code == 2 and not run_dir.exists()
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: no image entry 'image'")

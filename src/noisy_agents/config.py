@@ -152,7 +152,8 @@ class TrainConfig:
             value = getattr(self, name)
             flag = f"--{name.replace('_', '-')}"
             if not is_number(value):
-                raise UserError(f"{flag} must be a finite number, got {value!r}")
+                finite = "finite " if isinstance(value, float) else ""
+                raise UserError(f"{flag} must be a {finite}number, got {value!r}")
             below = value <= low if low_open else value < low
             if below or value > high:
                 opening = "(" if low_open else "["

@@ -38,12 +38,20 @@ def stop_on_sigterm() -> None:
 
 @contextlib.contextmanager
 def stops_deferred() -> Iterator[None]:
-    """Hold Ctrl-C and SIGTERM until the block ends (a checkpoint being written): a stop that
-    arrives inside a library's native code can come out as another error (torch.save's
-    RuntimeError), and the write is short."""
-    stops = {signal.SIGINT, signal.SIGTERM}
-    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, stops)
+    """Hold Ctrl-C and SIGTERM until the block ends (a checkpoint being written), then deliver
+    them: a stop raised inside a library's code can come out as another error (torch.save's
+    RuntimeError), and the write is short. Python runs signal handlers in the main thread only,
+    so elsewhere the block runs as it is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    stops = (signal.SIGINT, signal.SIGTERM)
+    held: list[int] = []
+    handlers = {stop: signal.signal(stop, lambda signum, _: held.append(signum)) for stop in stops}
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+        for stop, handler in handlers.items():
+            signal.signal(stop, handler)
+        if held:
+            signal.raise_signal(held[0])

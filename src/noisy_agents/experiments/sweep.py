@@ -22,6 +22,7 @@ import re
 import socket
 import time
 import traceback
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -232,10 +233,13 @@ def run_sweep(
     sweep.save(out_dir, reused)
     # Seed by seed: a sweep stopped part-way has every arm at the same number of seeds.
     todo.sort(key=lambda spec: spec.config.seed)
+    counts = Counter(result.status for result in results.values())
+    parts = [f"{counts['skipped']} finished before"]
+    parts += [f"{counts['reused']} reused from {', '.join(sweep.reuse)}"] if reused else []
+    parts += [f"{counts['left']} left for other --methods"] if counts["left"] else []
     print(
         f"sweep {sweep.name}: {len(sweep.runs)} runs ({sweep.total_steps():,} agent steps), "
-        f"{len(results) - len(reused)} finished before or left, {len(reused)} reused, "
-        f"{len(todo)} to train, in {out_dir}",
+        f"{', '.join(parts)}, {len(todo)} to train, in {out_dir}",
         flush=True,
     )
 

@@ -9,7 +9,7 @@ from typing import Any
 
 from typing_extensions import override
 
-from noisy_agents.checks import fits_type
+from noisy_agents.checks import fits_type, is_number
 from noisy_agents.errors import UserError
 from noisy_agents.nn import PRECISIONS
 
@@ -67,11 +67,12 @@ class RewardOptions:
             )
         for key, value in values.items():
             default = defaults[key]
+            if isinstance(default, float) and isinstance(value, float) and not is_number(value):
+                raise UserError(f"option {key} of method '{method}' must be finite, got {value}")
             if not fits_type(value, default):
-                finite = " (finite)" if isinstance(default, float) else ""
                 raise UserError(
-                    f"option {key} of method '{method}' takes {TYPE_NAMES[type(default)]}"
-                    f"{finite} (default {default!r}), got {value!r}"
+                    f"option {key} of method '{method}' takes {TYPE_NAMES[type(default)]} "
+                    f"(default {default!r}), got {value!r}"
                 )
         return cls(**values)
 
