@@ -96,22 +96,30 @@ def commit_finished(report: bool = True) -> int:
     runs = finished_uncommitted()
     if not runs:
         return 0
-    sweeps = sorted({run.relative_to(ROOT / "results").parts[0] for run in runs})
-    paths = [str(run.relative_to(ROOT)) for run in runs]
-    paths += [f"results/{sweep}/sweep.json" for sweep in sweeps]
     page = "page not regenerated"
     if report:
-        made = subprocess.run(
-            [sys.executable, "-m", "noisy_agents", "report", "results", "--out",
-             "docs/results.md", "--finished"],
-            cwd=ROOT, capture_output=True, text=True, check=False,
-        )  # fmt: skip
+        # A run that finishes while the page is made would be on the page but not in the
+        # commit: make the page again until the finished runs stand still.
+        for _ in range(3):
+            made = subprocess.run(
+                [sys.executable, "-m", "noisy_agents", "report", "results", "--out",
+                 "docs/results.md", "--finished"],
+                cwd=ROOT, capture_output=True, text=True, check=False,
+            )  # fmt: skip
+            now = finished_uncommitted()
+            if now == runs:
+                break
+            runs = now
         if made.returncode == 0:
-            # The page and its plots only: other docs may be someone's work in progress.
-            paths += git("ls-files", "--others", "--modified", "--", "docs/results*").split()
             page = "docs/results.md regenerated"
         else:
             log(f"report failed, committing the runs alone: {made.stderr.strip()[-300:]}")
+    sweeps = sorted({run.relative_to(ROOT / "results").parts[0] for run in runs})
+    paths = [str(run.relative_to(ROOT)) for run in runs]
+    paths += [f"results/{sweep}/sweep.json" for sweep in sweeps]
+    if page != "page not regenerated":
+        # The page and its plots only: other docs may be someone's work in progress.
+        paths += git("ls-files", "--others", "--modified", "--", "docs/results*").split()
     names = [str(run.relative_to(ROOT / "results")) for run in runs]
     listed = ", ".join(names[:NAMED_RUNS])
     if len(names) > NAMED_RUNS:
