@@ -155,3 +155,12 @@ def test_a_trained_runs_policy_can_play(tmp_path, capsys):
     assert json.loads((out / "Pong.json").read_text())["policy"] == str(run.path)
     assert main(["sounds", "Frostbite", "--policy", str(run.path), "--out", str(out)]) == 2
     assert "acts in 6 actions, Frostbite has 18" in capsys.readouterr().err
+
+
+def test_the_random_policy_reference_plays_uniform_actions_as_evaluate_does(tmp_path):
+    """`sounds --policy RUN` of a `random` run plays what the run played (uniform actions),
+    not the untrained network in its checkpoint."""
+    run = train(tiny_config(tmp_path, env="Pong", method="random", steps=64))
+    played = record_sounds("Pong", steps=64, num_envs=2, seed=3, policy_dir=run.path)
+    uniform = record_sounds("Pong", steps=64, num_envs=2, seed=3)
+    np.testing.assert_array_equal(played.actions, uniform.actions)

@@ -173,9 +173,14 @@ def record_vector_env(
     policy = None
     if policy_dir is not None:
         from noisy_agents.evaluation import load_policy
+        from noisy_agents.rewards import reward_class
         from noisy_agents.runs import RunDirectory
 
-        policy = load_policy(RunDirectory.open(policy_dir), env, num_actions)
+        run = RunDirectory.open(policy_dir)
+        # The random-policy reference plays uniform actions, as `evaluate` plays it, not the
+        # untrained network its checkpoint holds.
+        if reward_class(run.config().method).trains_policy:
+            policy = load_policy(run, env, num_actions)
     rng = np.random.default_rng(seed)
     generator = torch.Generator().manual_seed(seed)
     length = steps // num_envs
