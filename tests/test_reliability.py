@@ -24,6 +24,7 @@ from rollouts import StatelessReward, tiny_config, train
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from noisy_agents.agent.trainer import Trainer
+from noisy_agents.atomic import replaced_directory, replaced_file
 from noisy_agents.cli import main
 from noisy_agents.config import TrainConfig
 from noisy_agents.envs import replay
@@ -587,13 +588,21 @@ def test_a_bool_is_never_taken_for_an_integer_nor_a_float_for_one(tmp_path, erro
 
 
 def test_checks_come_before_the_first_side_effect(tmp_path, error_line, monkeypatch):
-    """A first rollout larger than the whole budget, and --track wandb without wandb, are one
-    error line before any env is built or directory made."""
+    """A first rollout larger than the whole budget, one larger than memory, and --track wandb
+    without wandb, are one error line before the envs are built, and leave no directory."""
     base = ["train", "--env", "Pong", "--method", "ppo", "--no-progress"]
     run_dir = tmp_path / "run"
     argv = [*base, "--num-envs", "100000", "--steps", "2048", "--run-dir", str(run_dir)]
     assert main(argv) == 2
     assert "--steps 2,048 is less than one rollout (128 steps x 100,000 envs" in error_line()
+    assert not run_dir.exists()
+    argv = [*base, "--num-envs", "100000", "--steps", "12800000", "--run-dir", str(run_dir)]
+    assert main(argv) == 2  # 0.9 PB of rollout
+    assert re.search(
+        r"a rollout of 100,000 envs x 128 steps needs [\d,.]+ GiB \(a transition of Pong takes "
+        r"[\d,]+ bytes: two frame stacks and two sound clips\), more than the [\d.]+ GiB",
+        error_line(),
+    )
     assert not run_dir.exists()
     monkeypatch.setitem(sys.modules, "wandb", None)  # as if wandb were not installed
     monkeypatch.setattr("importlib.util.find_spec", lambda name, *a: None)
@@ -601,3 +610,118 @@ def test_checks_come_before_the_first_side_effect(tmp_path, error_line, monkeypa
     assert main([*argv, "--run-dir", str(run_dir)]) == 2
     assert "--track wandb needs the wandb package" in error_line()
     assert not run_dir.exists()
+
+
+def files_under(folder: Path) -> dict[Path, bytes]:
+    return {p.relative_to(folder): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+
+
+def test_an_output_is_replaced_whole_or_left_as_it_was(tmp_path):
+    """A file or folder written through noisy_agents.atomic: a write that fails part-way
+    leaves the old one byte for byte and nothing beside it; one that ends leaves only the new
+    one, without the old folder's files."""
+    report = tmp_path / "report.md"
+    report.write_text("old")
+    with pytest.raises(OSError), replaced_file(report) as partial:
+        partial.write_text("half of the ne")
+        raise OSError(28, "No space left on device")
+    assert report.read_text() == "old" and sorted(tmp_path.iterdir()) == [report]
+    with replaced_file(report) as partial:
+        partial.write_text("new")
+    assert report.read_text() == "new" and sorted(tmp_path.iterdir()) == [report]
+
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "index.html").write_text("old index")
+    (site / "stale.png").write_bytes(b"a run no longer reported")
+    with (
+        pytest.raises(KeyboardInterrupt),
+        replaced_directory(site, "the site", "index.html") as new,
+    ):
+        (new / "index.html").write_text("new ind")
+        raise KeyboardInterrupt
+    assert files_under(site) == {
+        Path("index.html"): b"old index",
+        Path("stale.png"): b"a run no longer reported",
+    }
+    assert sorted(tmp_path.iterdir()) == [report, site]
+    with replaced_directory(site, "the site", "index.html") as new:
+        (new / "index.html").write_text("new index")
+    assert files_under(site) == {Path("index.html"): b"new index"}
+    assert sorted(tmp_path.iterdir()) == [report, site]
+
+
+def test_a_folder_of_other_files_is_never_replaced_by_a_report_or_sound_analysis(
+    tmp_path, error_line
+):
+    """The web report and the sound analysis replace their folder whole: a folder holding
+    files of another kind is refused before anything is written."""
+    sweep = tmp_path / "sweep"
+    sweep.mkdir()
+    papers = tmp_path / "papers"
+    papers.mkdir()
+    (papers / "draft.tex").write_text("mine")
+    report = tmp_path / "report.md"
+    for command in (
+        ["report", str(sweep), "--out", str(report), "--html", str(papers)],
+        ["sounds", "Pong", "--steps", "64", "--out", str(papers)],
+    ):
+        assert exit_code(command) == 2, command
+        assert f"{papers} holds files but no " in error_line()
+    assert files_under(papers) == {Path("draft.tex"): b"mine"}
+    assert not report.exists()
+
+
+@pytest.mark.slow
+def test_a_web_report_stopped_part_way_leaves_the_old_site_and_a_whole_one_drops_stale_pages(
+    tmp_path,
+):
+    """SIGTERM while `report --html` builds: exit 143, one line, and the old site byte for
+    byte with nothing beside it. Built to the end from fewer runs, the site keeps no page of
+    the runs it no longer reports."""
+    root = tmp_path / "runs"
+    for seed in (0, 1):
+        train(
+            tiny_config(
+                root, method="random", seed=seed, steps=64, run_dir=str(root / f"seed{seed}")
+            )
+        )
+    site = tmp_path / "site"
+    assert main(["report", str(root), "--html", str(site)]) == 0
+    before = files_under(site)
+    assert Path("runs/seed1/index.html") in before
+
+    report = subprocess.Popen(
+        [sys.executable, "-m", "noisy_agents", "report", str(root / "seed0"), "--html", str(site)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    deadline = time.monotonic() + 120
+    while not list(tmp_path.glob(".site.*.partial/*")):  # the new site's first files
+        assert report.poll() is None, "the site was rewritten in place, not built beside it"
+        assert time.monotonic() < deadline
+        time.sleep(0.005)
+    report.send_signal(signal.SIGTERM)
+    _, err = report.communicate(timeout=60)
+    assert report.returncode == 143, err
+    assert err.strip().splitlines()[-1] == "terminated (SIGTERM)"
+    assert files_under(site) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["runs", "site"]
+
+    assert main(["report", str(root / "seed0"), "--html", str(site)]) == 0
+    assert not (site / "runs" / "seed1").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["runs", "site"]
+
+
+def test_no_progress_prints_a_plain_line_every_interval(tmp_path, capsys, monkeypatch):
+    """--no-progress draws no bar, yet says how training goes (a line a minute; every update
+    here, with the interval set to zero)."""
+    monkeypatch.setattr("noisy_agents.agent.trainer.PROGRESS_LINE_SECONDS", 0.0)
+    argv = ["train", *SMALL, "--method", "ppo", "--steps", "192", "--torch-threads", "1"]
+    assert main([*argv, "--run-dir", str(tmp_path / "run")]) == 0
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.startswith("update ")]
+    assert [line.split(":")[0] for line in lines] == [
+        "update 1/3, 64/192 steps",
+        "update 2/3, 128/192 steps",
+        "update 3/3, 192/192 steps",
+    ]
+    assert all(re.search(r": sps=\d+ return=", line) for line in lines), lines

@@ -162,7 +162,9 @@ def add_train_parser(commands: argparse._SubParsersAction) -> None:
     train.add_argument(
         "--help-options", action="store_true", help="list the method's options and exit"
     )
-    train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    train.add_argument(
+        "--no-progress", action="store_true", help="no progress bar: a plain line a minute"
+    )
     train.set_defaults(run=run_train)
 
 
@@ -334,6 +336,11 @@ def run_report(args: argparse.Namespace) -> int:
         raise UserError("report writes --out F.md, --html DIR or both: name at least one")
     if args.sounds and not args.html:
         raise UserError("--sounds adds pages to the web report: give --html DIR too")
+    if args.html:
+        from noisy_agents.atomic import check_replaceable
+        from noisy_agents.experiments.site import INDEX
+
+        check_replaceable(args.html, "the web report", INDEX)  # before --out is written
     if args.out:
         from noisy_agents.experiments.report import write_report
 
@@ -374,7 +381,10 @@ def run_bench(args: argparse.Namespace) -> int:
     )
     print(table)
     if args.out:
-        Path(args.out).write_text(table + "\n")
+        from noisy_agents.atomic import replaced_file
+
+        with replaced_file(args.out) as partial:
+            partial.write_text(table + "\n")
     return 0
 
 
@@ -407,7 +417,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     resume = commands.add_parser("resume", help="continue a killed run from its last checkpoint")
     resume.add_argument("run_dir")
-    resume.add_argument("--no-progress", action="store_true")
+    resume.add_argument(
+        "--no-progress", action="store_true", help="no progress bar: a plain line a minute"
+    )
     resume.add_argument(
         "--torch-threads", type=int, help="instead of the run's own (say, on a smaller machine)"
     )
@@ -536,9 +548,19 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:
-        # How to go on, from the command that was stopped (train, resume, sweep), or nothing.
-        hint = getattr(args, "go_on", None)
-        terminated = isinstance(exc, Terminated) or sigterm_received.is_set()
-        what = "terminated (SIGTERM)" if terminated else "interrupted"
-        print(f"{what}: {hint}" if hint else what, file=sys.stderr)
-        return 143 if terminated else 130
+        return _stopped(args, isinstance(exc, Terminated) or sigterm_received.is_set())
+    except Exception:
+        # SIGTERM that lands in a library's C code can come out as another error there (the
+        # ImportError of a module whose initialisation it cut short).
+        if not sigterm_received.is_set():
+            raise
+        return _stopped(args, terminated=True)
+
+
+def _stopped(args: argparse.Namespace, terminated: bool) -> int:
+    """Say that the command stopped and how to go on, from the command that was stopped (train,
+    resume, sweep), or nothing; the shell's exit status for SIGTERM or Ctrl-C."""
+    hint = getattr(args, "go_on", None)
+    what = "terminated (SIGTERM)" if terminated else "interrupted"
+    print(f"{what}: {hint}" if hint else what, file=sys.stderr)
+    return 143 if terminated else 130

@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from noisy_agents.atomic import replaced_file
 from noisy_agents.checks import is_integer, is_number
 from noisy_agents.envs import VECTORIZATION_MODES, resolved_env_options
 from noisy_agents.errors import UserError
@@ -122,7 +123,7 @@ class TrainConfig:
         "float32", "what the networks compute in (bfloat16: mixed, fast with AMX or a GPU)"
     )
     torch_threads: int = knob(0, "torch threads, and env shards (0: one per core)")
-    progress: bool = knob(True, "draw a progress bar")
+    progress: bool = knob(True, "draw a progress bar (without: a line a minute)")
     tb_audio: bool = knob(
         True, "at each periodic checkpoint, clips heard (and AEP's event clips) to TensorBoard"
     )
@@ -253,7 +254,8 @@ class TrainConfig:
 
     def save(self, path: Path) -> None:
         """Write the config as JSON (what ``load`` reads)."""
-        path.write_text(json.dumps(self.to_dict(), indent=2, sort_keys=True) + "\n")
+        with replaced_file(path) as partial:
+            partial.write_text(json.dumps(self.to_dict(), indent=2, sort_keys=True) + "\n")
 
     @classmethod
     def load(cls, path: Path) -> TrainConfig:

@@ -12,6 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.signal import spectrogram  # noqa: E402
 
+from noisy_agents.atomic import replaced_file  # noqa: E402
 from noisy_agents.errors import UserError  # noqa: E402
 from noisy_agents.runs import RunDirectory  # noqa: E402
 
@@ -80,6 +81,7 @@ def draw_gallery(
         axis.set_title(f"peak {np.abs(clip).max():.2f}", fontsize=8)
     figure.suptitle(title, fontsize=11)
     figure.tight_layout(rect=(0, 0, 1, 1 - 0.4 / figure.get_figheight()))
-    figure.savefig(out, dpi=100)
+    with replaced_file(out) as partial:
+        figure.savefig(partial, dpi=100)
     plt.close(figure)
     return out

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from noisy_agents.atomic import replaced_file
 from noisy_agents.errors import UserError
 
 
@@ -64,7 +65,7 @@ def write_video(
         raise RecordingError(
             f"cannot create the folder for {path} ({exc.strerror}); pick another path"
         ) from exc
-    with tempfile.TemporaryDirectory() as tmp:
+    with replaced_file(path) as partial, tempfile.TemporaryDirectory() as tmp:
         wav = Path(tmp) / "sound.wav"
         write_wav(wav, audio, sample_rate)
         command = [
@@ -105,15 +106,17 @@ def write_video(
             "mp4",
             # ffmpeg's file protocol and an absolute path: never read as an option ("-x") or
             # another protocol ("pipe:1", "http://...").
-            f"file:{path.resolve()}",
+            f"file:{partial.resolve()}",
         ]
         video = b"".join(np.ascontiguousarray(f).tobytes() for f in frames)
         try:
             result = subprocess.run(command, input=video, capture_output=True, check=False)
         except OSError as exc:
             raise RecordingError(f"could not run ffmpeg ({exc}); reinstall imageio-ffmpeg") from exc
-    if result.returncode != 0:
-        lines = result.stderr.decode(errors="replace").strip().splitlines()
-        last = lines[-1] if lines else f"exit status {result.returncode}"
-        raise RecordingError(f"ffmpeg could not write {path}: {last}; check the path is writable")
+        if result.returncode != 0:
+            lines = result.stderr.decode(errors="replace").strip().splitlines()
+            last = lines[-1] if lines else f"exit status {result.returncode}"
+            raise RecordingError(
+                f"ffmpeg could not write {path}: {last}; check the path is writable"
+            )
     return path

@@ -22,7 +22,6 @@ import json
 import math
 import os
 import sys
-import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -30,6 +29,7 @@ from typing import Any
 import torch
 import torch.utils.serialization
 
+from noisy_agents.atomic import replaced_file
 from noisy_agents.config import TrainConfig
 from noisy_agents.errors import UserError, stops_deferred
 
@@ -102,12 +102,10 @@ class CsvLog:
         self._rewrite([row for row in self.rows() if keep(row)])
 
     def _rewrite(self, rows: list[dict[str, str]]) -> None:
-        temporary = self.path.with_suffix(".tmp")
-        with temporary.open("w", newline="") as handle:
+        with replaced_file(self.path) as partial, partial.open("w", newline="") as handle:
             writer = csv.DictWriter(handle, self.columns, restval="")
             writer.writeheader()
             writer.writerows(rows)
-        os.replace(temporary, self.path)
 
 
 def _format(value: Any) -> Any:
@@ -224,9 +222,8 @@ class RunDirectory:
 
     def write_provenance(self, provenance: dict[str, Any]) -> None:
         """Write ``provenance.json`` (atomically: a reader never sees half of it)."""
-        temporary = self.provenance_path.with_suffix(".tmp")
-        temporary.write_text(json.dumps(provenance, indent=2) + "\n")
-        os.replace(temporary, self.provenance_path)
+        with replaced_file(self.provenance_path) as partial:
+            partial.write_text(json.dumps(provenance, indent=2) + "\n")
 
     def provenance(self) -> dict[str, Any] | None:
         """``provenance.json``, or ``None`` for a run that has none (it predates them); raises
@@ -443,17 +440,10 @@ def _write_error(exc: BaseException) -> str:
 
 
 def _atomic_torch_save(state: dict[str, Any], path: Path, durable: bool = True) -> None:
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(handle, "wb") as file:
-            # torch.load checks no zip CRC (a flipped byte loads silently): computing them took
-            # a third of the time torch.save spends on a 191 MB state.
-            with torch.utils.serialization.config.patch({"save.compute_crc32": False}):
-                torch.save(state, file)
-            if durable:
-                file.flush()
-                os.fsync(file.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
+    # torch.load checks no zip CRC (a flipped byte loads silently): computing them took a third
+    # of the time torch.save spends on a 191 MB state.
+    with (
+        replaced_file(path, durable) as partial,
+        torch.utils.serialization.config.patch({"save.compute_crc32": False}),
+    ):
+        torch.save(state, partial)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import torch
 
@@ -57,6 +57,15 @@ class Rollout:
             dones=torch.zeros(shape, dtype=torch.bool),
             values={head: torch.zeros(shape, device=device) for head in value_heads},
         )
+
+    @classmethod
+    def bytes_per_transition(
+        cls, observation_shape: tuple[int, ...], sound_samples: int, value_heads: tuple[str, ...]
+    ) -> int:
+        """The memory one transition takes in a rollout of this layout."""
+        one = cls.empty(1, 1, observation_shape, sound_samples, value_heads)
+        tensors = [getattr(one, f.name) for f in fields(one) if f.name != "values"]
+        return sum(t.nbytes for t in [*tensors, *one.values.values()])
 
     def transitions(self) -> Transitions:
         """The rollout flattened time-major, as reward modules take it."""

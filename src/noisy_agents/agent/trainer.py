@@ -17,6 +17,8 @@ by no PPO update.
 from __future__ import annotations
 
 import math
+import os
+import sys
 import time
 import warnings
 from collections import deque
@@ -45,7 +47,7 @@ from noisy_agents.agent.ppo import PPOSettings, ValueStream, explained_variance,
 from noisy_agents.agent.rollout import Rollout
 from noisy_agents.allocator import keep_freed_memory
 from noisy_agents.config import TrainConfig
-from noisy_agents.envs import available_cores, env_seeds, make
+from noisy_agents.envs import available_cores, env_seeds, make, make_single_env
 from noisy_agents.errors import UserError
 from noisy_agents.nn import FRAME_DTYPES, select_device
 from noisy_agents.provenance import resume_record, run_provenance
@@ -56,6 +58,8 @@ from noisy_agents.tracking import WandbTracker, make_tracker
 
 #: Episodes averaged into ``extrinsic_return_mean``.
 RETURN_WINDOW = 20
+#: Without a progress bar (``progress=False``: logs, batch jobs), a line this often instead.
+PROGRESS_LINE_SECONDS = 60.0
 #: Clips of a rollout that go to TensorBoard's audio tab at each periodic checkpoint.
 TB_CLIPS = 3
 
@@ -73,6 +77,28 @@ def value_streams(config: TrainConfig) -> tuple[ValueStream, ...]:
     if not config.extrinsic:
         return (intrinsic,)
     return (extrinsic, intrinsic)
+
+
+def check_rollout_memory(config: TrainConfig) -> None:
+    """Refuse, before the envs are built (minutes, for thousands), a rollout larger than this
+    machine's memory: ``num_envs x rollout_steps`` transitions are kept until each update. One
+    env is built to learn the size of its observations."""
+    probe = make_single_env(config.env, **config.env_options)
+    try:
+        spec = EnvSpec.of(probe)
+    finally:
+        probe.close()
+    heads = tuple(stream.head for stream in value_streams(config))
+    transition = Rollout.bytes_per_transition(spec.observation_shape, spec.sound_samples, heads)
+    needed = config.rollout_steps * config.num_envs * transition
+    memory = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    if needed > memory:
+        raise UserError(
+            f"a rollout of {config.num_envs:,} envs x {config.rollout_steps} steps needs "
+            f"{needed / 2**30:,.1f} GiB (a transition of {config.env} takes {transition:,} bytes:"
+            f" two frame stacks and two sound clips), more than the {memory / 2**30:.1f} GiB of "
+            "memory here: lower --num-envs or --rollout-steps"
+        )
 
 
 def make_policy(config: TrainConfig, num_actions: int) -> ActorCritic:
@@ -109,6 +135,8 @@ class Trainer:
             keep_freed_memory()
             self._warn_about_slow_settings(cores)
             seed_everything(config.seed)
+            if envs is None:
+                check_rollout_memory(config)
 
             self.envs = (
                 envs
@@ -209,7 +237,7 @@ class Trainer:
             )
             # Steps/s covers whole iterations (rollout, rewards, update, logging, checkpoint), so
             # that it compares with other trainers' wall-clock rates; not the warm-up.
-            last_tick = time.perf_counter()
+            last_tick = last_line = time.perf_counter()
             while self.update < config.num_updates:
                 if config.anneal_lr:
                     fraction = 1.0 - self.update / config.num_updates
@@ -250,10 +278,15 @@ class Trainer:
                     self.rewards.module.save_artifacts(self.run.events)
                     if config.tb_audio:
                         self._log_audio(rollout.sounds, intrinsic_raw)
+                fields = self._progress_fields(steps_per_second, module_metrics)
                 progress.update(T * E)
-                progress.set_postfix(
-                    self._progress_fields(steps_per_second, module_metrics), refresh=False
-                )
+                progress.set_postfix(fields, refresh=False)
+                if not config.progress and now - last_line >= PROGRESS_LINE_SECONDS:
+                    last_line = now
+                    done = f"{self.global_step:,}/{config.steps:,} steps"
+                    values = " ".join(f"{name}={value}" for name, value in fields.items())
+                    print(f"update {self.update}/{config.num_updates}, {done}: {values}",
+                          file=sys.stderr, flush=True)  # fmt: skip
             self.run.mark_finished(self.global_step)
         except (NonFiniteError, FloatingPointError) as exc:
             # The reward module or PPO may have stepped on the bad values: latest.pt keeps the

@@ -26,6 +26,7 @@ import numpy as np
 import scipy.stats
 from matplotlib.figure import Figure
 
+from noisy_agents.atomic import replaced_file
 from noisy_agents.experiments.statistics import (
     ALPHA,
     CONFIDENCE,
@@ -278,6 +279,6 @@ def _plot_statistics(
         ax.set_ylabel("P(aep > rnd)")
         ax.set_ylim(-0.05, 1.05)
         ax.grid(alpha=0.3)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=120)
+    with replaced_file(path) as partial:
+        figure.savefig(partial, dpi=120)
     return path

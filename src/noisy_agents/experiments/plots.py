@@ -14,6 +14,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.ticker import EngFormatter
 
+from noisy_agents.atomic import replaced_file
 from noisy_agents.errors import UserError
 from noisy_agents.experiments.aggregate import (
     CURVE_KINDS,
@@ -96,8 +97,8 @@ def plot_loaded_runs(runs: Sequence[RunData], out: Path, kind: str = "auto") -> 
     # About three legend entries fit under each panel's width.
     legend_columns = min(len(methods), 3 * columns)
     figure.legend(handles=handles, loc="outside lower center", ncol=legend_columns)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(out, dpi=120)
+    with replaced_file(out) as partial:
+        figure.savefig(partial, dpi=120)
     return out
 
 
@@ -136,8 +137,8 @@ def plot_intervals(
         ax.grid(axis="x", alpha=0.3)
     for ax in axes[len(panels) :]:
         ax.set_visible(False)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(out, dpi=120)
+    with replaced_file(out) as partial:
+        figure.savefig(partial, dpi=120)
     return out
 
 
@@ -170,8 +171,8 @@ def plot_profiles(
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(out, dpi=120)
+    with replaced_file(out) as partial:
+        figure.savefig(partial, dpi=120)
     return out
 
 

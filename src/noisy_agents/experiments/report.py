@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from noisy_agents.atomic import replaced_file
 from noisy_agents.errors import UserError
 from noisy_agents.experiments.aggregate import (
     CORRUPT,
@@ -159,7 +160,6 @@ def write_report(
         ] or sweeps
     scores = [_read_sweep(path, metric, finished_only) for path in sweeps]
     tests = _family(scores)
-    out.parent.mkdir(parents=True, exist_ok=True)
     if sweeps == [sweep_dir]:
         lines = _sweep_section(scores[0], tests, out, "#", out.stem, explain=True)
     else:
@@ -177,7 +177,8 @@ def write_report(
         ]
         for sweep in scores:
             lines += _sweep_section(sweep, tests, out, "##", f"{out.stem}-{sweep.path.name}")
-    out.write_text("\n".join(lines))
+    with replaced_file(out) as partial:
+        partial.write_text("\n".join(lines))
     return out
 
 

@@ -39,6 +39,7 @@ from matplotlib.ticker import EngFormatter
 from scipy.io import wavfile
 from scipy.signal import spectrogram
 
+from noisy_agents.atomic import replaced_directory
 from noisy_agents.errors import UserError
 from noisy_agents.experiments.aggregate import (
     FINAL_FRACTION,
@@ -57,6 +58,7 @@ from noisy_agents.runs import is_finished
 
 #: The markdown report inside the site, which ``index.html`` renders.
 REPORT = "report.md"
+INDEX = "index.html"
 #: An event class's example clip, as AEP saves them (``events/clips/``).
 CLIP_FILE = re.compile(r"event_(\d+)_(\d+)\.wav")
 #: A metrics column of an event class's frequency in a rollout (AEP logs ``reward/...``).
@@ -132,23 +134,22 @@ def write_site(
         if not (directory / "sounds.md").is_file():
             raise UserError(f"{directory} is not a 'noisy-agents sounds' output: no sounds.md")
     runs = load_runs([root], finished_only)
-    out.mkdir(parents=True, exist_ok=True)
-    report = write_report(root, out / REPORT, metric, finished_only)
-    pages = {run.path: _write_run_page(run, _run_slug(run, root), out) for run in runs}
-    analyses = {
-        slug: _write_sounds_page(directory, out, slug)
-        for slug, directory in _unique_slugs(sounds).items()
-    }
-    nav = [_link("#runs", "every run's page"), _link(REPORT, "this page as markdown")]
-    nav += [_link(href, f"sounds: {slug}") for slug, href in analyses.items()]
-    body = [
-        f"<nav>{' · '.join(nav)}</nav>",
-        _render_markdown(report.read_text()),
-        _runs_section(runs, pages, root),
-    ]
-    index = out / "index.html"
-    index.write_text(_page(f"Results: {root.resolve().name}", "".join(body)))
-    return index
+    with replaced_directory(out, "the web report", INDEX) as staging:
+        report = write_report(root, staging / REPORT, metric, finished_only)
+        pages = {run.path: _write_run_page(run, _run_slug(run, root), staging) for run in runs}
+        analyses = {
+            slug: _write_sounds_page(directory, staging, slug)
+            for slug, directory in _unique_slugs(sounds).items()
+        }
+        nav = [_link("#runs", "every run's page"), _link(REPORT, "this page as markdown")]
+        nav += [_link(href, f"sounds: {slug}") for slug, href in analyses.items()]
+        body = [
+            f"<nav>{' · '.join(nav)}</nav>",
+            _render_markdown(report.read_text()),
+            _runs_section(runs, pages, root),
+        ]
+        (staging / INDEX).write_text(_page(f"Results: {root.resolve().name}", "".join(body)))
+    return out / INDEX
 
 
 # ------------------------------------------------------------------------------- pages
@@ -288,7 +289,7 @@ def _write_run_page(run: RunData, slug: str, out: Path) -> str:
         "</details>",
     ]
     (page_dir / "index.html").write_text(
-        _page(run.name, "\n".join(body), _relative(out / "index.html", page_dir))
+        _page(run.name, "\n".join(body), _relative(out / INDEX, page_dir))
     )
     return f"runs/{slug}/index.html"
 
@@ -499,7 +500,7 @@ def _write_sounds_page(directory: Path, out: Path, slug: str) -> str:
         *(_sound_profile(p, directory, name, page_dir) for name, p in profiles.items()),
     ]
     (page_dir / "index.html").write_text(
-        _page(f"Sounds: {slug}", "\n".join(body), _relative(out / "index.html", page_dir))
+        _page(f"Sounds: {slug}", "\n".join(body), _relative(out / INDEX, page_dir))
     )
     return f"sounds/{slug}/index.html"
 

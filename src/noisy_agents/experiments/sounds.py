@@ -39,6 +39,7 @@ import torch  # noqa: E402
 from gymnasium.vector import VectorEnv  # noqa: E402
 from scipy.io import wavfile  # noqa: E402
 
+from noisy_agents.atomic import replaced_directory  # noqa: E402
 from noisy_agents.audio import make_sound_features  # noqa: E402
 from noisy_agents.envs import make  # noqa: E402
 from noisy_agents.errors import UserError  # noqa: E402
@@ -73,6 +74,8 @@ MAX_EVENTS = AEP_DEFAULTS.max_events
 EXAMPLES_PER_CLASS = 4
 #: Clips of each class kept to hear (``<env>-clips/``), as many as AEP keeps of its own.
 CLIPS_PER_CLASS = CLIPS_PER_EVENT
+# The table every analysis writes, by which an earlier analysis's folder is known.
+TABLE = "sounds.md"
 
 
 @dataclass
@@ -572,24 +575,25 @@ def analyse(
     policy_dir: str | Path | None = None,
 ) -> list[SoundProfile]:
     """Record, profile and draw every env; writes ``sounds.md``, ``sounds.csv`` and per env
-    ``<env>.json``, ``<env>.png``, ``<env>-classes.png`` and ``<env>-clips/`` under ``out_dir``."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    ``<env>.json``, ``<env>.png``, ``<env>-classes.png`` and ``<env>-clips/`` under ``out_dir``,
+    which they replace whole (:func:`~noisy_agents.atomic.replaced_directory`): files of an
+    earlier analysis of other envs do not stay beside them."""
     policy = "random" if policy_dir is None else str(policy_dir)
     profiles = []
-    for env in envs:
-        recording = record_sounds(env, steps, num_envs, seed, policy_dir)
-        profile, labels, _ = profile_sounds(recording, policy, seed)
-        name = env.replace("/", "_")
-        (out / f"{name}.json").write_text(json.dumps(asdict(profile), indent=2) + "\n")
-        draw_profile(recording, profile, labels, out / f"{name}.png")
-        draw_class_gallery(recording, labels, out / f"{name}-classes.png")
-        write_class_clips(recording, labels, out / f"{name}-clips")
-        profiles.append(profile)
-    (out / "sounds.md").write_text(markdown_table(profiles))
-    rows = [p.row() for p in profiles]
-    with open(out / "sounds.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    with replaced_directory(out_dir, "the sound analysis", TABLE) as out:
+        for env in envs:
+            recording = record_sounds(env, steps, num_envs, seed, policy_dir)
+            profile, labels, _ = profile_sounds(recording, policy, seed)
+            name = env.replace("/", "_")
+            (out / f"{name}.json").write_text(json.dumps(asdict(profile), indent=2) + "\n")
+            draw_profile(recording, profile, labels, out / f"{name}.png")
+            draw_class_gallery(recording, labels, out / f"{name}-classes.png")
+            write_class_clips(recording, labels, out / f"{name}-clips")
+            profiles.append(profile)
+        (out / TABLE).write_text(markdown_table(profiles))
+        rows = [p.row() for p in profiles]
+        with open(out / "sounds.csv", "w", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows)
     return profiles

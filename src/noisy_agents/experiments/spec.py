@@ -35,6 +35,7 @@ from typing import Any
 
 import yaml
 
+from noisy_agents.atomic import replaced_file
 from noisy_agents.config import TrainConfig
 from noisy_agents.envs import make_single_env, resolve_env_name
 from noisy_agents.errors import UserError
@@ -107,7 +108,8 @@ class Sweep:
             "runs": [run.name for run in self.runs],
             **({"reused": reused} if reused else {}),
         }
-        (out_dir / SWEEP_FILE).write_text(json.dumps(info, indent=2) + "\n")
+        with replaced_file(out_dir / SWEEP_FILE) as partial:  # the record's committer reads it
+            partial.write_text(json.dumps(info, indent=2) + "\n")
 
 
 def saved_info(sweep_dir: Path) -> dict[str, Any]:
