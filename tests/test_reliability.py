@@ -563,13 +563,13 @@ def test_a_bool_is_never_taken_for_an_integer_nor_a_float_for_one(tmp_path, erro
     cases = [
         (
             ["--env", "Billiard", "--env-option", "num_objects=True"],
-            "num_objects must be an integer",
+            "env option num_objects of 'Billiard' takes an integer (default 6), got True",
         ),
         (
             ["--env", "Billiard", "--env-option", "agent_speed=True"],
-            "agent_speed must be a positive",
+            "env option agent_speed of 'Billiard' takes a number (default 1.0), got True",
         ),
-        (["--env", "Pong", "--env-option", "noop_max=2.0"], "noop_max must be an integer >= 0"),
+        (["--env", "Pong", "--env-option", "noop_max=2.0"], "noop_max of 'Pong' takes an integer"),
         (["--method", "aep", "--reward-option", "max_clusters=True"], "takes an integer"),
         (["--method", "aep", "--reward-option", "max_clusters=8.0"], "takes an integer"),
         (["--method", "aep", "--reward-option", "novelty_threshold=True"], "takes a number"),

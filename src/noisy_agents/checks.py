@@ -20,10 +20,23 @@ def is_number(value: Any) -> bool:
 
 
 def fits_type(value: Any, default: Any) -> bool:
-    """Whether ``value`` may replace ``default``: the same type, bools only for bools, and an
-    integer where a float is expected."""
+    """Whether ``value`` may replace ``default``: the same type, bools only for bools, an
+    integer where a float is expected, and a list or tuple for a tuple (JSON has only lists)."""
     if isinstance(default, bool) or isinstance(value, bool):
         return isinstance(value, bool) and isinstance(default, bool)
     if isinstance(default, float):
         return is_number(value)
+    if isinstance(default, tuple | list):
+        return isinstance(value, tuple | list)
     return isinstance(value, type(default))
+
+
+def type_name(default: Any) -> str:
+    """How the type of the values that may replace ``default`` reads in an error line."""
+    if isinstance(default, bool):
+        return "true or false"
+    if isinstance(default, tuple | list):
+        return "a list"
+    return {int: "an integer", float: "a number", str: "a string"}.get(
+        type(default), type(default).__name__
+    )

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from noisy_agents.atomic import replaced_file
-from noisy_agents.checks import is_integer, is_number
+from noisy_agents.checks import fits_type, is_integer, is_number, type_name
 from noisy_agents.envs import VECTORIZATION_MODES, resolved_env_options
 from noisy_agents.errors import UserError
 from noisy_agents.nn import DEVICES, PRECISIONS
@@ -187,6 +187,13 @@ class TrainConfig:
         check_torch_threads(self.torch_threads)
         if self.run_dir is not None and not str(self.run_dir).strip():
             raise UserError("--run-dir must name a directory, got ''")
+        defaults = TrainConfig()
+        for spec in dataclasses.fields(self):  # the rest: a sweep file's `tb_audio: null`
+            default, value = getattr(defaults, spec.name), getattr(self, spec.name)
+            if default is not None and not fits_type(value, default):
+                raise UserError(
+                    f"--{spec.name.replace('_', '-')} takes {type_name(default)}, got {value!r}"
+                )
 
     def steps_note(self) -> str | None:
         """What runs when ``steps`` is not a whole number of batches (``None`` when it is)."""

@@ -20,6 +20,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv, VectorEnv
 
+from noisy_agents.checks import fits_type, type_name
 from noisy_agents.envs.counters import EpisodeCounters
 from noisy_agents.envs.doom import DOOM_SCENARIOS, make_doom_env, resolve_scenario
 from noisy_agents.envs.hearing import hearing
@@ -158,7 +159,8 @@ DISPLAY_OPTIONS = ("render_mode", "render_size")
 
 
 def resolved_env_options(name: str, options: dict[str, Any]) -> dict[str, Any]:
-    """``options`` with every default of ``name``'s env filled in (display options aside).
+    """``options`` with every default of ``name``'s env filled in (display options aside);
+    a :class:`UserError` for an option whose value is not of its default's type.
 
     For a Gymnasium id: the hearing options and the registration's keyword arguments.
     """
@@ -171,18 +173,25 @@ def resolved_env_options(name: str, options: dict[str, Any]) -> dict[str, Any]:
         }
         if ":" not in resolved:
             defaults |= dict(gym.spec(resolved).kwargs)
-        return {**defaults, **options}
-    if kind == "atari":
-        from noisy_agents.envs.atari import make_atari_env as factory
-    elif kind == "doom":
-        factory = make_doom_env
     else:
-        from noisy_agents.envs.physics import BilliardEnv as factory
-    defaults = {
-        key: parameter.default
-        for key, parameter in inspect.signature(factory).parameters.items()
-        if parameter.default is not inspect.Parameter.empty and key not in DISPLAY_OPTIONS
-    }
+        if kind == "atari":
+            from noisy_agents.envs.atari import make_atari_env as factory
+        elif kind == "doom":
+            factory = make_doom_env
+        else:
+            from noisy_agents.envs.physics import BilliardEnv as factory
+        defaults = {
+            key: parameter.default
+            for key, parameter in inspect.signature(factory).parameters.items()
+            if parameter.default is not inspect.Parameter.empty and key not in DISPLAY_OPTIONS
+        }
+    for key, value in options.items():
+        default = defaults.get(key)
+        if default is not None and not fits_type(value, default):
+            raise UserError(
+                f"env option {key} of '{name}' takes {type_name(default)} (default "
+                f"{default!r}), got {value!r}"
+            )
     return {**defaults, **options}
 
 

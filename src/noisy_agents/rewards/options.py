@@ -9,12 +9,9 @@ from typing import Any
 
 from typing_extensions import override
 
-from noisy_agents.checks import fits_type, is_number
+from noisy_agents.checks import fits_type, is_number, type_name
 from noisy_agents.errors import UserError
 from noisy_agents.nn import PRECISIONS
-
-#: How an option's type reads in an error line.
-TYPE_NAMES = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}
 
 
 def option(default: Any, help: str) -> Any:
@@ -71,7 +68,7 @@ class RewardOptions:
                 raise UserError(f"option {key} of method '{method}' must be finite, got {value}")
             if not fits_type(value, default):
                 raise UserError(
-                    f"option {key} of method '{method}' takes {TYPE_NAMES[type(default)]} "
+                    f"option {key} of method '{method}' takes {type_name(default)} "
                     f"(default {default!r}), got {value!r}"
                 )
         return cls(**values)
