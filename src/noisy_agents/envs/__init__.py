@@ -274,3 +274,7 @@ def available_cores() -> int:
     if hasattr(os, "sched_getaffinity"):
         return len(os.sched_getaffinity(0))
     return os.cpu_count() or 1
+
+
+# Last: registering reads the names above.
+from noisy_agents.envs import registration as _registration  # noqa: E402, F401

@@ -1,0 +1,62 @@
+"""The package's environments under Gymnasium ids, so that ``gymnasium.make`` builds them.
+
+Ids (all in the ``noisy_agents`` namespace, version 0):
+
+- ``noisy_agents/Billiard-v0``: the Billiard world;
+- ``noisy_agents/<Game>-v0`` for every Atari game ale-py ships, the game as
+  :func:`~noisy_agents.envs.resolve_env_name` spells it for display (``Frostbite``,
+  ``MsPacman``, ``PrivateEye``, ...);
+- ``noisy_agents/Doom-<Scenario>-v0`` for every ViZDoom scenario of
+  :data:`~noisy_agents.envs.doom.DOOM_SCENARIOS` (``Doom-Basic-v0``, ``Doom-DefendTheCenter-v0``,
+  ...). vizdoom is imported only when such an env is made.
+
+Each id makes what :func:`~noisy_agents.envs.make_single_env` makes for that name, and keyword
+arguments of ``gymnasium.make`` are its options: ``gymnasium.make("noisy_agents/Frostbite-v0",
+sticky_actions=0.0)``. The ids exist once :mod:`noisy_agents.envs` is imported; without an
+import, name the module in the id: ``gymnasium.make("noisy_agents.envs:noisy_agents/Billiard-v0")``
+(Gymnasium 1.x loads no plugin entry points, so an installed package cannot register itself).
+Registering reads ale-py's list of ROM ids and loads no ROM.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+
+from noisy_agents.envs.doom import DOOM_SCENARIOS
+
+NAMESPACE = "noisy_agents"
+VERSION = 0
+ENTRY_POINT = "noisy_agents.envs.registration:make_registered"
+
+
+def make_registered(env_name: str, **options: Any) -> gym.Env:
+    """The entry point of every registered id: ``make_single_env(env_name, **options)``."""
+    from noisy_agents.envs import make_single_env  # the package imports this module
+
+    return make_single_env(env_name, **options)
+
+
+def registered_names() -> dict[str, str]:
+    """Every registered Gymnasium id, mapped to the name :func:`make_single_env` takes for it."""
+    from noisy_agents.envs import BILLIARD, _atari_rom_ids, _display_name
+
+    names = {BILLIARD: BILLIARD}
+    names |= {_display_name(rom_id): rom_id for rom_id in _atari_rom_ids().values()}
+    names |= {f"Doom-{scenario}": f"Doom/{scenario}" for scenario in DOOM_SCENARIOS}
+    return {f"{NAMESPACE}/{short}-v{VERSION}": name for short, name in names.items()}
+
+
+def register_envs() -> list[str]:
+    """Register every id of :func:`registered_names` (ids already registered are kept);
+    returns them all."""
+    ids = registered_names()
+    for env_id, name in ids.items():
+        if env_id in gym.registry:
+            continue  # a second import (say, a reload) must not warn about overriding
+        gym.register(id=env_id, entry_point=ENTRY_POINT, kwargs={"env_name": name})
+    return list(ids)
+
+
+register_envs()
