@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import sys
 from collections.abc import Callable, Iterator
 
 import pytest
@@ -28,3 +30,23 @@ def error_line(capsys: pytest.CaptureFixture[str]) -> Callable[[], str]:
         return err[0]
 
     return read
+
+
+EXIT_STATUS = pytest.StashKey[int]()
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    session.config.stash[EXIT_STATUS] = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config: pytest.Config) -> None:
+    """Exit with the suite's status without the interpreter's teardown. The suite starts and
+    stops several Ray sessions in this process (sweeps, the two-node cluster), and Ray's core
+    worker threads can outlive ``ray.shutdown()`` (ray-project/ray#31145): the teardown then
+    segfaulted now and then, after every test had passed and the summary was printed (CI:
+    "457 passed", then exit 139). Nothing is left to write by now; the output is flushed."""
+    if EXIT_STATUS in config.stash:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(config.stash[EXIT_STATUS])

@@ -17,7 +17,7 @@ import pytest
 import torch
 from rollouts import TINY_AEP
 
-from noisy_agents.envs import DOOM_SCENARIOS, PAPER_GAMES, make_single_env
+from noisy_agents.envs import DOOM_SCENARIOS, PAPER_GAMES, make_single_env, resolve_env_name
 from noisy_agents.envs.registration import ENTRY_POINT, registered_names
 from noisy_agents.rewards import REWARDS, EnvSpec, Transitions, make_reward, random_transitions
 from noisy_agents.rewards.pipeline import require_policy_learning
@@ -191,6 +191,8 @@ def test_every_game_and_scenario_has_an_id():
     for env_id, name in names.items():
         spec = gym.spec(env_id)
         assert spec.entry_point == ENTRY_POINT and spec.kwargs == {"env_name": name}
+        # --env and sweep files take the ids too, as the envs they name (not wrapped twice)
+        assert resolve_env_name(env_id) == resolve_env_name(name)
 
 
 def test_ids_need_no_prior_import_and_leave_vizdoom_unloaded():

@@ -84,8 +84,12 @@ def resolve_env_name(name: str) -> tuple[str, str]:
     Accepts the paper's spelling (``MsPacman``), ale-py ROM ids (``ms_pacman``), ALE's Gymnasium
     ids (``ALE/MsPacman-v5``), ``Doom/<Scenario>`` (:data:`DOOM_SCENARIOS`), and any other
     registered Gymnasium id, also as ``module:EnvId`` (the module is imported to register it).
-    Raises :class:`UserError` with close matches for an unknown name.
+    The package's own Gymnasium ids (``noisy_agents/Frostbite-v0``,
+    :mod:`~noisy_agents.envs.registration`) name the env they make. Raises :class:`UserError`
+    with close matches for an unknown name.
     """
+    # A package id names its env: made as a foreign Gymnasium env, it would be wrapped twice.
+    name = _registration.registered_names().get(name.strip(), name)
     stripped = re.sub(r"^ALE/|-v\d+$", "", name.strip())
     if _canonical(stripped) == _canonical(BILLIARD):
         return "billiard", BILLIARD
@@ -277,4 +281,4 @@ def available_cores() -> int:
 
 
 # Last: registering reads the names above.
-from noisy_agents.envs import registration as _registration  # noqa: E402, F401
+from noisy_agents.envs import registration as _registration  # noqa: E402
