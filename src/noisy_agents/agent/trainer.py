@@ -29,7 +29,6 @@ from typing import Any
 import numpy as np
 import torch
 from gymnasium.vector import VectorEnv
-from scipy.io import wavfile
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
@@ -46,6 +45,7 @@ from noisy_agents.agent.networks import ActorCritic
 from noisy_agents.agent.ppo import PPOSettings, ValueStream, explained_variance, gae, ppo_update
 from noisy_agents.agent.rollout import Rollout
 from noisy_agents.allocator import keep_freed_memory
+from noisy_agents.audio.wav import read_wav
 from noisy_agents.config import TrainConfig
 from noisy_agents.envs import available_cores, env_seeds, make, make_single_env
 from noisy_agents.errors import UserError
@@ -423,8 +423,8 @@ class Trainer:
             for rank, index in enumerate(top.tolist())
         ]
         for path in sorted((self.run.events / "clips").glob("event_*.wav")):
-            sample_rate, pcm = wavfile.read(path)
-            clip = torch.from_numpy(pcm.astype(np.float32) / 32767.0)
+            sample_rate, samples = read_wav(path)
+            clip = torch.from_numpy(samples)
             heard.append((f"events/{path.stem}", clip, sample_rate))
         for tag, clip, sample_rate in heard:
             self.writer.add_audio(tag, clip[None], self.global_step, sample_rate)

@@ -36,10 +36,10 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.image import imsave
 from matplotlib.ticker import EngFormatter
-from scipy.io import wavfile
 from scipy.signal import spectrogram
 
 from noisy_agents.atomic import replaced_directory
+from noisy_agents.audio.wav import read_wav
 from noisy_agents.errors import UserError
 from noisy_agents.experiments.aggregate import (
     FINAL_FRACTION,
@@ -110,9 +110,8 @@ def read_clips(directory: Path) -> dict[int, list[Clip]]:
     )
     clips: dict[int, list[Clip]] = {}
     for (event, _), path in found:
-        sample_rate, pcm = wavfile.read(path)
-        samples = pcm.astype(np.float32) / 32767.0  # as AEP writes them
-        clips.setdefault(event, []).append(Clip(event, path, int(sample_rate), samples))
+        sample_rate, samples = read_wav(path)
+        clips.setdefault(event, []).append(Clip(event, path, sample_rate, samples))
     return clips
 
 

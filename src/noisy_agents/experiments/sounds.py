@@ -37,10 +37,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from gymnasium.vector import VectorEnv  # noqa: E402
-from scipy.io import wavfile  # noqa: E402
 
 from noisy_agents.atomic import replaced_directory  # noqa: E402
 from noisy_agents.audio import make_sound_features  # noqa: E402
+from noisy_agents.audio.wav import write_wav  # noqa: E402
 from noisy_agents.envs import make  # noqa: E402
 from noisy_agents.errors import UserError  # noqa: E402
 from noisy_agents.gallery import draw_gallery  # noqa: E402
@@ -544,8 +544,7 @@ def write_class_clips(recording: SoundRecording, labels: np.ndarray, out: Path) 
     clips = recording.clips.reshape(flat.size, -1)
     for k in np.unique(flat):
         for i, index in enumerate(np.flatnonzero(flat == k)[:CLIPS_PER_CLASS]):
-            pcm = np.round(np.clip(clips[index], -1.0, 1.0) * 32767).astype(np.int16)
-            wavfile.write(out / f"event_{k:02d}_{i}.wav", recording.sample_rate, pcm)
+            write_wav(out / f"event_{k:02d}_{i}.wav", clips[index], recording.sample_rate)
     return out
 
 

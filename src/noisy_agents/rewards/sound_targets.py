@@ -19,12 +19,12 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 import torch.nn.functional as F
-from scipy.io import wavfile
 from sklearn.cluster import KMeans
 from sklearn.metrics import silhouette_score
 from torch import nn
 from typing_extensions import override
 
+from noisy_agents.audio.wav import write_wav
 from noisy_agents.errors import UserError
 from noisy_agents.nn import FRAME_DTYPES, ConvEncoder, autocast
 from noisy_agents.rewards.base import EnvSpec, Transitions
@@ -387,8 +387,7 @@ class EventClasses(Target):
         clip_dir.mkdir(exist_ok=True)
         for event, pairs in sorted(self.examples.items()):
             for i, (_, clip) in enumerate(pairs[:CLIPS_PER_EVENT]):
-                pcm = np.round(np.clip(clip, -1.0, 1.0) * 32767).astype(np.int16)
-                wavfile.write(clip_dir / f"event_{event:02d}_{i}.wav", self.spec.sample_rate, pcm)
+                write_wav(clip_dir / f"event_{event:02d}_{i}.wav", clip, self.spec.sample_rate)
         np.savez_compressed(
             directory / "examples.npz",
             frames=np.stack(frames),
