@@ -3,8 +3,10 @@ interquartile mean with a stratified bootstrap, the probability of improvement, 
 
 from __future__ import annotations
 
+import json
 import math
 from collections import Counter
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,8 +17,10 @@ from noisy_agents.experiments.statistics import (
     holm,
     human_normalised,
     interquartile_mean,
+    mean_over_games,
     mean_over_seeds,
     paper_games,
+    performance_profile,
     permutation_p,
     probability_of_improvement,
     published_scores,
@@ -81,6 +85,26 @@ def test_probability_of_improvement_is_the_mann_whitney_statistic():
     x, y = rng.integers(0, 6, 7).astype(float), rng.integers(0, 6, 5).astype(float)
     u = scipy.stats.mannwhitneyu(x, y, alternative="greater").statistic
     assert probability_of_improvement([x], [y]).value == pytest.approx(u / (7 * 5))
+
+
+#: rliable 1.2.0's numbers on a fixed array, made in a venv of its own by
+#: benchmarks/rliable_reference.py (the versions and the array are in the file).
+RLIABLE = json.loads((Path(__file__).parent / "data" / "rliable_reference.json").read_text())
+
+
+def test_the_aggregates_are_rliables():
+    """The same points and profile as rliable to the last digits; intervals within 0.02 (each
+    side draws its own resamples: rliable from NumPy's global state, here from SciPy's)."""
+    games_x, games_y = list(np.array(RLIABLE["x"]).T), list(np.array(RLIABLE["y"]).T)
+    for ours, theirs in (
+        (interquartile_mean(games_x), RLIABLE["iqm"]),
+        (mean_over_games(games_x), RLIABLE["mean"]),
+        (probability_of_improvement(games_x, games_y), RLIABLE["improvement"]),
+    ):
+        assert ours.value == pytest.approx(theirs[0], abs=1e-12)
+        assert (ours.low, ours.high) == pytest.approx(theirs[1:], abs=0.02)
+    profile = performance_profile(games_x, np.array(RLIABLE["thresholds"]))
+    np.testing.assert_allclose(profile, RLIABLE["profile"], atol=1e-12)
 
 
 def test_human_normalised_scores_use_the_published_pair_whatever_else_is_in_the_table():
