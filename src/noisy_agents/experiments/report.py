@@ -465,9 +465,9 @@ def _aggregate_table(
         f"IQM (the mean of the middle 50% of all runs' scores) and mean over games of "
         f"human-normalised scores{label}, over {len(envs)} games ({', '.join(envs)}): per game, "
         "(score - random) / (human - random) with the game's published random-policy and "
-        "human scores (`experiments/data/atari_human_random.csv`), so 0 is a random policy and "
-        f"1 a human tester. {CONFIDENCE:.0%} stratified-bootstrap intervals: each game's seeds "
-        f"resampled ({REPS:,} times, seed {SEED}).",
+        "human scores (`src/noisy_agents/experiments/data/atari_human_random.csv`), so 0 is a "
+        f"random policy and 1 a human tester. {CONFIDENCE:.0%} stratified-bootstrap intervals: "
+        f"each game's seeds resampled ({REPS:,} times, seed {SEED}).",
         "",
         "| method | "
         + " | ".join(f"IQM, {kind} [95% CI] | mean, {kind} [95% CI]" for kind in kinds)

@@ -91,9 +91,9 @@ class AEPFamily(IntrinsicReward):
     @classmethod
     @override
     def saved_options(cls, options: dict[str, Any]) -> dict[str, Any]:
-        """Until December 2026 every method of the family took all of AEP's options, used or
-        not: an older run's config.json holds the ones this method's parts do not read, which
-        are dropped (they changed nothing)."""
+        """The options of a saved config.json that this method's parts read: runs saved when
+        every method of the family took all of AEP's options hold others, which changed
+        nothing and are dropped."""
         unused = set(AEPOptions.defaults()) - set(cls.Options.defaults())
         return {key: value for key, value in options.items() if key not in unused}
 

@@ -177,8 +177,8 @@ class IntrinsicReward(ABC):
     @property
     def random_actions(self) -> bool:
         """True while the module wants random-action rollouts before training starts (its
-        warm-up: see :func:`~noisy_agents.rewards.random_rollouts.warm_up`); must become False
-        after finitely many rollouts."""
+        warm-up, which :meth:`~noisy_agents.rewards.pipeline.IntrinsicRewardPipeline.warm_up`
+        runs); must become False after finitely many rollouts."""
         return False
 
     @property
