@@ -21,6 +21,7 @@ from noisy_agents.experiments.statistics import (
     mean_over_seeds,
     paper_games,
     performance_profile,
+    performance_profile_band,
     permutation_p,
     probability_of_improvement,
     published_scores,
@@ -194,3 +195,21 @@ def test_estimates_compare_by_their_intervals():
     assert Estimate(5.0, 4.0, 6.0).above(Estimate(2.0, 1.0, 3.9))
     assert not Estimate(5.0, 4.0, 6.0).above(Estimate(2.0, 1.0, 4.0))  # touching: overlap
     assert not Estimate(5.0, math.nan, math.nan).above(Estimate(0.0, 0.0, 0.0))
+
+
+def test_profile_bands_resample_within_games_and_hold_the_profile():
+    """Stratified: a game of zeros and a game of tens pool four of each in every resample, so
+    the band is the profile itself; on spread scores the band holds the profile and widens
+    where runs cross tau."""
+    taus = np.array([-1.0, 5.0, 11.0])
+    low, high = performance_profile_band([np.zeros(4), np.full(4, 10.0)], taus)
+    np.testing.assert_array_equal(low, [1.0, 0.5, 0.0])
+    np.testing.assert_array_equal(high, [1.0, 0.5, 0.0])
+    rng = np.random.default_rng(4)
+    games = [rng.normal(mu, 1.0, 5) for mu in (0.0, 1.0, 2.0)]
+    taus = np.linspace(-3, 5, 33)
+    profile = performance_profile(games, taus)
+    low, high = performance_profile_band(games, taus)
+    assert np.all(low <= profile) and np.all(profile <= high)
+    assert np.max(high - low) > 0.2
+    assert performance_profile_band([np.zeros(4), np.array([1.0])], taus) is None

@@ -27,7 +27,11 @@ from noisy_agents.experiments.aggregate import (
     run_series,
     score_columns,
 )
-from noisy_agents.experiments.statistics import Estimate, performance_profile
+from noisy_agents.experiments.statistics import (
+    Estimate,
+    performance_profile,
+    performance_profile_band,
+)
 
 PLOT_KINDS = (*CURVE_KINDS, "auto")
 Y_LABELS = {
@@ -150,8 +154,8 @@ def plot_profiles(
 ) -> Path:
     """Performance profiles into the PNG ``out``: one panel per title of ``panels``, each
     ``method -> one array of normalised scores per game``, drawn as the fraction of all the
-    method's runs above each score tau (rliable's ``plot_performance_profiles``, without its
-    bands)."""
+    method's runs above each score tau, with its stratified-bootstrap band where every game
+    has two runs or more (rliable's ``plot_performance_profiles``)."""
     pooled = np.concatenate(
         [np.asarray(s, dtype=float) for p in panels.values() for g in p.values() for s in g]
     )
@@ -165,6 +169,9 @@ def plot_profiles(
         for method, games in methods.items():
             ax.plot(thresholds, performance_profile(games, thresholds), color=colours[method],
                     label=method, drawstyle="steps-post")  # fmt: skip
+            band = performance_profile_band(games, thresholds)
+            if band is not None:
+                ax.fill_between(thresholds, *band, step="post", color=colours[method], alpha=0.2)
         ax.set_title(title, fontsize=10)
         ax.set_xlabel(x_label)
         ax.set_ylabel("fraction of runs above tau")

@@ -407,7 +407,8 @@ def _across_games(
         )
         lines += [
             "Performance profiles (rliable's: the fraction of all runs of a method, every "
-            "game's seeds pooled, whose human-normalised score is above tau; no bands):",
+            "game's seeds pooled, whose human-normalised score is above tau; bands: "
+            f"{CONFIDENCE:.0%} stratified-bootstrap intervals, each game's seeds resampled):",
             "",
             f"![performance profiles of human-normalised scores]({plot.name})",
             "",

@@ -94,10 +94,23 @@ def bootstrap(
     value = float(statistic(*samples, axis=-1))
     if any(len(s) < 2 for s in samples):
         return Estimate(value, np.nan, np.nan)
+    low, high = _percentile_interval(statistic, samples)
+    return Estimate(value, float(low), float(high))
+
+
+def _percentile_interval(
+    statistic: Callable[..., np.ndarray | float],
+    samples: Sequence[np.ndarray],
+    batch: int | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The :data:`CONFIDENCE` percentile-bootstrap interval of ``statistic`` (a scalar or a
+    vector of values), each sample resampled independently; ``batch``: resamples computed at
+    once, to bound memory."""
     result = scipy.stats.bootstrap(
         samples,
         statistic,
         n_resamples=REPS,
+        batch=batch,
         confidence_level=CONFIDENCE,
         method="percentile",
         vectorized=True,
@@ -106,8 +119,7 @@ def bootstrap(
         # `random_state` (not SciPy 1.15's `rng`) keeps SciPy 1.10-1.14 working.
         random_state=np.random.default_rng(SEED),
     )
-    interval = result.confidence_interval
-    return Estimate(value, float(interval.low), float(interval.high))
+    return result.confidence_interval.low, result.confidence_interval.high
 
 
 def mean_over_seeds(values: Sequence[float] | np.ndarray) -> Estimate:
@@ -195,6 +207,27 @@ def performance_profile(scores: Sequence[np.ndarray], thresholds: np.ndarray) ->
     pooled = np.concatenate([np.asarray(s, dtype=float) for s in scores])
     pooled = pooled[np.isfinite(pooled)]
     return (pooled[None, :] > np.asarray(thresholds)[:, None]).mean(axis=1)
+
+
+def performance_profile_band(
+    scores: Sequence[np.ndarray], thresholds: np.ndarray
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The :data:`CONFIDENCE` band of :func:`performance_profile` at each threshold (rliable's
+    profile bands): a stratified bootstrap, each game's runs resampled within the game;
+    ``None`` where some game has fewer than two finite scores."""
+    games = [np.asarray(s, dtype=float) for s in scores]
+    games = [game[np.isfinite(game)] for game in games]
+    if not games or any(len(game) < 2 for game in games):
+        return None
+    taus = np.asarray(thresholds, dtype=float)
+
+    def profile(*resampled: np.ndarray, axis: int = -1) -> np.ndarray:
+        pooled = np.moveaxis(np.concatenate(resampled, axis=axis), axis, -1)
+        # SciPy takes a vector statistic's values along the first axis, the resamples after.
+        return np.moveaxis((pooled[..., None, :] > taus[:, None]).mean(axis=-1), -1, 0)
+
+    # A batch of resamples x thresholds x runs booleans: 500 keeps it to tens of megabytes.
+    return _percentile_interval(profile, games, batch=500)
 
 
 def sample_std(values: Sequence[float] | np.ndarray) -> float:
