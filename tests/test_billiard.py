@@ -250,8 +250,9 @@ def test_write_video_errors(tmp_path) -> None:
         write_video(blocker / "x.mp4", [frame], np.zeros(10, np.float32), SAMPLE_RATE, 20.0)
     directory = tmp_path / "dir.mp4"
     directory.mkdir()
-    with pytest.raises(RecordingError, match="ffmpeg could not write"):
+    with pytest.raises(RecordingError, match="it is a directory; name a file"):
         write_video(directory, [frame], np.zeros(10, np.float32), SAMPLE_RATE, 20.0)
+    assert sorted(tmp_path.iterdir()) == [directory, blocker]  # no partial video left
 
 
 def test_episode_counters_total_each_kind_of_contact_of_each_episode() -> None:

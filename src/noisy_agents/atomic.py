@@ -25,6 +25,8 @@ def replaced_file(path: str | Path, durable: bool = False) -> Iterator[Path]:
     ``path``, and when the block raises it is removed. ``durable``: flushed to the disk
     before the rename, so a power cut cannot leave an empty file under the final name."""
     path = Path(path)
+    if path.is_dir():
+        raise UserError(f"{path} is a directory; name a file")
     path.parent.mkdir(parents=True, exist_ok=True)
     partial = _beside(path, "partial")
     try:

@@ -49,6 +49,8 @@ def write_video(
     audio = np.asarray(audio, dtype=np.float32).reshape(-1)
     n_audio = round(len(frames) / fps * sample_rate)
     audio = np.pad(audio[:n_audio], (0, max(0, n_audio - audio.shape[0])))
+    if path.is_dir():
+        raise RecordingError(f"cannot write the video {path}: it is a directory; name a file")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
