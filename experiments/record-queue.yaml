@@ -13,3 +13,5 @@ steps:
   - sweep: cpu-ablations   # sound-regression, sound-novelty, aep-random-collection to 5 seeds
   - sweep: cpu-atari20     # wave 2: See, Hear, Explore's audio-visual
     methods: [audio-visual]
+  - sweep: cpu-hard-pilot  # section 4.2's pilot (#41): the round runs it after the waves
+    commit: 7e14d30        # the preset is newer than the record's commit
