@@ -652,7 +652,7 @@ def test_an_output_is_replaced_whole_or_left_as_it_was(tmp_path):
 
 
 def test_a_folder_of_other_files_is_never_replaced_by_a_report_or_sound_analysis(
-    tmp_path, error_line
+    tmp_path, error_line, monkeypatch
 ):
     """The web report and the sound analysis replace their folder whole: a folder holding
     files of another kind is refused before anything is written."""
@@ -668,6 +668,9 @@ def test_a_folder_of_other_files_is_never_replaced_by_a_report_or_sound_analysis
     ):
         assert exit_code(command) == 2, command
         assert f"{papers} holds files but no " in error_line()
+    monkeypatch.chdir(papers)  # the folder one is in, empty or not, is never swapped away
+    assert exit_code(["report", str(sweep), "--html", "."]) == 2
+    assert "the web report replaces its folder whole: name a folder below ., not it" in error_line()
     assert files_under(papers) == {Path("draft.tex"): b"mine"}
     assert not report.exists()
 

@@ -48,6 +48,8 @@ def check_replaceable(path: str | Path, what: str, marker: str) -> None:
     would delete files of the user's from: one that holds files but no ``marker`` (the file
     every earlier output of this kind holds)."""
     path = Path(path)
+    if path.resolve() in (Path.cwd(), *Path.cwd().parents):
+        raise UserError(f"{what} replaces its folder whole: name a folder below {path}, not it")
     if path.is_dir() and any(path.iterdir()) and not (path / marker).is_file():
         raise UserError(
             f"{path} holds files but no {marker}, so it is no earlier {what}, and {what} "
@@ -64,8 +66,8 @@ def replaced_directory(path: str | Path, what: str, marker: str) -> Iterator[Pat
     POSIX renames no folder over another that holds files, so the swap is two renames; Ctrl-C
     and SIGTERM are held between them, and only a crash there leaves the old folder, whole, at
     the hidden name ``.<name>.<pid>.old`` beside it."""
-    path = Path(path)
     check_replaceable(path, what, marker)
+    path = Path(path).resolve()  # "site/" and "./site" have a name to put a sibling beside
     staging = _beside(path, "partial")
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir(parents=True)
