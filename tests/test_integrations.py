@@ -85,6 +85,27 @@ def test_sb3_a2c_with_rnd_adds_intrinsic_to_extrinsic_rewards():
     env.close()
 
 
+@pytest.mark.parametrize("sb3_seed", [None, 7])
+def test_sb3_episodes_after_a_warm_up_start_where_they_would_without_one(sb3_seed):
+    """SB3's first reset (seeded by ``PPO(seed=...)`` or not), a warm-up's random steps, then
+    restart(): the first images SB3's first reset gave, and the same images after the same
+    actions (the envs' generators too: no-op starts, sticky actions)."""
+    fresh, warmed = (HearingVecEnv("Pong", num_envs=2, seed=0) for _ in range(2))
+    for env in (fresh, warmed):
+        if sb3_seed is not None:
+            env.seed(sb3_seed)  # what SB3 does with its seed before its first reset
+    first = fresh.reset()
+    warmed.reset()
+    warm_up = np.random.default_rng(0)
+    for _ in range(40):
+        warmed.step(warm_up.integers(0, 6, 2))
+    np.testing.assert_array_equal(warmed.restart(), first)
+    for actions in np.random.default_rng(1).integers(0, 6, (30, 2)):
+        np.testing.assert_array_equal(warmed.step(actions)[0], fresh.step(actions)[0])
+    fresh.close()
+    warmed.close()
+
+
 def test_sb3_and_our_trainer_end_phase_one_at_the_same_step(tmp_path):
     ours = train(tiny_config(tmp_path, steps=128, reward_options=TINY_AEP)).metrics_log().rows()
     # Each row holds the phase after its update: phase 1 ended with the first row in phase 2.

@@ -37,7 +37,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
 from typing_extensions import override
 
-from noisy_agents.envs import make
+from noisy_agents.envs import env_seeds, make
 from noisy_agents.rewards import EnvSpec, IntrinsicReward, Transitions, make_reward
 from noisy_agents.rewards.pipeline import (
     IntrinsicRewardPipeline,
@@ -69,6 +69,10 @@ class HearingVecEnv(VecEnv):
     ) -> None:
         self.envs = make(env, num_envs=num_envs, seed=seed, **options)
         self.clip_reward = clip_reward
+        self._seed = seed
+        #: The seeds of SB3's first reset (``None``: it reset without), for :meth:`restart`.
+        self._first_seeds: list[int] | None = None
+        self._reset_before = False
         super().__init__(
             num_envs, self.envs.single_observation_space["image"], self.envs.single_action_space
         )
@@ -92,9 +96,21 @@ class HearingVecEnv(VecEnv):
 
     @override
     def reset(self) -> np.ndarray:
-        seeds = [s for s in self._seeds if s is not None]
-        obs, _ = self.envs.reset(seed=seeds or None)
+        seeds = [s for s in self._seeds if s is not None] or None
+        if not self._reset_before:
+            self._first_seeds, self._reset_before = seeds, True
+        obs, _ = self.envs.reset(seed=seeds)
         self._reset_seeds()
+        self._recorder.start(obs)
+        return obs["image"]
+
+    def restart(self) -> np.ndarray:
+        """Every env back where SB3's first :meth:`reset` put it (the seeded reset of
+        :func:`~noisy_agents.envs.make`, then that reset's own seeds, if it had any); the first
+        images. After a reward module's warm-up the scored episodes start here, where an arm
+        without a warm-up starts them, as in our trainer."""
+        self.envs.reset(seed=env_seeds(self._seed, self.num_envs))
+        obs, _ = self.envs.reset(seed=self._first_seeds)
         self._recorder.start(obs)
         return obs["image"]
 
@@ -212,7 +228,7 @@ class IntrinsicRewardCallback(BaseCallback):
         rng = np.random.default_rng(self.seed)
         if self.rewards.warm_up(self._hearing.envs, self.model.n_steps, rng):
             # The scored episodes start afresh after the warm-up, as in our trainer.
-            self.model._last_obs = self.training_env.reset()
+            self.model._last_obs = self._hearing.restart()
             self.model._last_episode_starts = np.ones(self.training_env.num_envs, dtype=bool)
 
     def _on_rollout_start(self) -> None:
