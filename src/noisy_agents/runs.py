@@ -441,9 +441,11 @@ def _write_error(exc: BaseException) -> str:
 
 def _atomic_torch_save(state: dict[str, Any], path: Path, durable: bool = True) -> None:
     # torch.load checks no zip CRC (a flipped byte loads silently): computing them took a third
-    # of the time torch.save spends on a 191 MB state.
+    # of the time torch.save spends on a 191 MB state. A file object, not a path: torch's own
+    # writer reports a full disk without the OS's reason, Python's file keeps it.
     with (
         replaced_file(path, durable) as partial,
+        partial.open("wb") as file,
         torch.utils.serialization.config.patch({"save.compute_crc32": False}),
     ):
-        torch.save(state, partial)
+        torch.save(state, file)
