@@ -2,11 +2,15 @@
 analysis, opened from ``file://`` in headless Chromium (Debian's, driven by Playwright): every
 page loads with no console error and no failed request, every image and clip loads, the clips
 are those of their event class, the tables hold the markdown report's numbers, and every link
-resolves. Screenshots of every page go to the tests' temp dir. Also: TensorBoard's audio tab."""
+resolves; each class also has one player of its clips strung together, long enough to hear.
+A run directory as a fresh checkout has it (no ``events/examples.npz``) still shows its classes'
+frames, and the sound sources of its classes where its summary has them. Screenshots of every
+page go to the tests' temp dir. Also: TensorBoard's audio tab."""
 
 from __future__ import annotations
 
 import json
+import math
 import re
 import shutil
 from dataclasses import dataclass, field
@@ -15,12 +19,14 @@ from urllib.parse import unquote, urlparse
 
 import numpy as np
 import pytest
+from matplotlib.image import imread
 from rollouts import tiny_config, train
 from scipy.io import wavfile
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from noisy_agents.cli import main
 from noisy_agents.experiments.report import write_report
+from noisy_agents.experiments.site import JOIN_GAP_SECONDS, JOIN_SECONDS
 from noisy_agents.experiments.sounds import analyse, profile_sounds, record_sounds
 from noisy_agents.runs import DONE_MARKER
 
@@ -51,7 +57,7 @@ READ_PAGE = """async () => {
     const context = new OfflineAudioContext(1, 1, rate);
     const decoded = await context.decodeAudioData(await load(a.currentSrc));
     clips.push({
-      src: a.currentSrc, duration: a.duration, error: a.error && a.error.code,
+      src: a.currentSrc, duration: a.duration, error: a.error && a.error.code, kind: a.dataset.kind,
       event: Number(a.dataset.event), samples: Number(a.dataset.samples), rate: rate,
       row: a.closest('tr').cells[0].innerText.trim(),
       decoded: Array.from(decoded.getChannelData(0)),
@@ -63,6 +69,8 @@ READ_PAGE = """async () => {
     links: [...document.querySelectorAll('a[href]')].map(a => a.href),
     tables: [...document.querySelectorAll('table')].map(t =>
       [...t.rows].map(r => [...r.cells].map(c => c.innerText.trim()))),
+    captions: [...document.querySelectorAll('table')].map(t =>
+      t.caption ? t.caption.innerText.trim() : ''),
   };
 }"""
 
@@ -77,6 +85,7 @@ class Page:
     images: list[list] = field(default_factory=list)
     links: list[str] = field(default_factory=list)
     tables: list[list[list[str]]] = field(default_factory=list)
+    captions: list[str] = field(default_factory=list)
 
 
 # ------------------------------------------------------------------------------ fixtures
@@ -170,7 +179,7 @@ def visit(browser, path: Path, screenshot: Path) -> Page:
     page.goto(path.as_uri(), wait_until="load")
     read = page.evaluate(READ_PAGE)
     found.clips, found.images, found.links = read["clips"], read["images"], read["links"]
-    found.tables = read["tables"]
+    found.tables, found.captions = read["tables"], read["captions"]
     page.screenshot(path=screenshot, full_page=True)
     page.close()
     return found
@@ -198,6 +207,11 @@ def pages(site, browser, tmp_path_factory) -> dict[str, Page]:
 def file_of(url: str) -> Path:
     assert url.startswith("file://"), url
     return Path(unquote(urlparse(url).path))
+
+
+def single_clips(page: Page) -> list[dict]:
+    """The page's players of one example clip each (not the classes' joined players)."""
+    return [clip for clip in page.clips if clip["kind"] == "clip"]
 
 
 def same_samples(decoded: list[float], pcm: np.ndarray) -> bool:
@@ -237,7 +251,7 @@ def test_a_class_row_plays_that_class_clips(pages, record):
     with np.load(record / "tiny/Frostbite/aep/seed0/events/examples.npz") as examples:
         events, clips = examples["events"], examples["clips"]
     pcm = np.round(np.clip(clips, -1, 1) * 32767)
-    played = pages["runs/tiny/Frostbite/aep/seed0/index.html"].clips
+    played = single_clips(pages["runs/tiny/Frostbite/aep/seed0/index.html"])
     assert {clip["event"] for clip in played} == set(np.unique(events).tolist())
     heard: dict[int, int] = {}
     for clip in played:
@@ -251,8 +265,8 @@ def test_a_class_row_plays_that_class_clips(pages, record):
 def test_the_sound_analysis_page_plays_each_class_clips(pages, sounds):
     _, kept = sounds
     page = pages["sounds/frostbite-sounds/index.html"]
-    assert {clip["event"] for clip in page.clips} == set(kept)
-    for clip in page.clips:
+    assert {clip["event"] for clip in single_clips(page)} == set(kept)
+    for clip in single_clips(page):
         index = int(re.search(r"_(\d+)\.wav$", clip["src"]).group(1))
         assert clip["row"] == str(clip["event"])
         assert same_samples(clip["decoded"], kept[clip["event"]][index])
@@ -260,6 +274,188 @@ def test_the_sound_analysis_page_plays_each_class_clips(pages, sounds):
     profile = json.loads((sounds[0] / "Frostbite.json").read_text())
     assert page.tables[0][1][:2] == ["Frostbite", profile["category"]]
     assert len(page.tables[1]) == 1 + len(profile["classes"])
+
+
+@pytest.mark.parametrize(
+    "name", ["runs/tiny/Frostbite/aep/seed0/index.html", "sounds/frostbite-sounds/index.html"]
+)
+def test_each_class_has_one_player_of_its_clips_strung_together(pages, name):
+    """One joined player per class, in its row: as the browser decodes it, the class's clips
+    in turn with silence between them, each at least once, to at least JOIN_SECONDS; and
+    Chromium reports its length (a lone 65 ms clip shows as 0:00 / 0:00)."""
+    page = pages[name]
+    singles: dict[int, list[np.ndarray]] = {}
+    for clip in single_clips(page):
+        singles.setdefault(clip["event"], []).append(np.array(clip["decoded"]))
+    joined = [clip for clip in page.clips if clip["kind"] == "joined"]
+    assert sorted(clip["event"] for clip in joined) == sorted(singles)
+    for clip in joined:
+        assert clip["row"] == str(clip["event"])
+        assert math.isfinite(clip["duration"]) and clip["duration"] > max(0.5, JOIN_SECONDS)
+        decoded, clips = np.array(clip["decoded"]), singles[clip["event"]]
+        gap = np.zeros(round(JOIN_GAP_SECONDS * clip["rate"]))
+        expected, played = [clips[0]], 1
+        while sum(map(len, expected)) < len(decoded):
+            expected += [gap, clips[played % len(clips)]]
+            played += 1
+        assert played >= len(clips)
+        assert np.array_equal(np.concatenate(expected), decoded)
+
+
+#: Billiard's sound sources, as its AEP runs name them in ``events/summary.json``.
+SOURCE_NAMES = [
+    "agent_object_contacts", "object_object_contacts", "agent_cushion_contacts",
+    "object_cushion_contacts", "felt_contacts", "none",
+]  # fmt: skip
+#: As the run page shows them.
+SHOWN_SOURCES = ["agent-object", "object-object", "agent-cushion", "object-cushion", "felt", "none"]
+
+
+def sound_sources(classes: int) -> dict:
+    """A ``sound_sources`` entry for ``classes`` event classes, of distinct numbers (a class's
+    shares can sum above 1: a step can have several sources)."""
+    rng = np.random.default_rng(0)
+    shares = (classes, len(SOURCE_NAMES))
+    return {
+        "names": SOURCE_NAMES,
+        "phase_one": {
+            "clips": rng.integers(1, 5_000, classes).tolist(),
+            "share": rng.random(shares).tolist(),
+        },
+        "phase_two": {
+            "steps": rng.integers(1, 50_000, classes).tolist(),
+            "share": rng.random(shares).tolist(),
+            "reward_share": rng.dirichlet(np.ones(classes)).tolist(),
+            "reward_share_by_source": rng.random(len(SOURCE_NAMES)).tolist(),
+        },
+    }
+
+
+@pytest.fixture(scope="module")
+def checkout(record, tmp_path_factory) -> Path:
+    """The AEP run as a fresh checkout of the committed record has it (``.gitignore`` leaves out
+    its checkpoints, TensorBoard files and ``events/examples.npz``), in sweep ``tiny``, with
+    sound sources added to its ``events/summary.json``; and in sweep ``old`` as a run from
+    before ``events/frames.npz`` has it."""
+    root = tmp_path_factory.mktemp("checkout")
+    for sweep, left_out in (("tiny", ()), ("old", ("frames.npz",))):
+        shutil.copytree(
+            record / "tiny" / "Frostbite" / "aep" / "seed0",
+            root / sweep / "Frostbite" / "aep" / "seed0",
+            ignore=shutil.ignore_patterns("checkpoints", "tb", "examples.npz", *left_out),
+        )
+        (root / sweep / "sweep.json").write_text(json.dumps({"name": sweep, "metric": "mean"}))
+    summary_path = root / "tiny" / "Frostbite" / "aep" / "seed0" / "events" / "summary.json"
+    summary = json.loads(summary_path.read_text())
+    summary["sound_sources"] = sound_sources(summary["n_events"])
+    summary_path.write_text(json.dumps(summary))
+    return root
+
+
+@pytest.fixture(scope="module")
+def checkout_pages(checkout, browser, tmp_path_factory) -> dict[str, Page]:
+    """The AEP run's page of each sweep in the web report of :func:`checkout`, as Chromium
+    shows it."""
+    out = tmp_path_factory.mktemp("checkout-site") / "site"
+    assert main(["report", str(checkout), "--html", str(out)]) == 0
+    return {
+        sweep: visit(
+            browser,
+            out / "runs" / sweep / "Frostbite" / "aep" / "seed0" / "index.html",
+            out.parent / f"checkout-{sweep}.png",
+        )
+        for sweep in ("tiny", "old")
+    }
+
+
+@pytest.fixture(scope="module")
+def checkout_page(checkout_pages) -> Page:
+    """The page of the run as a fresh checkout has it."""
+    return checkout_pages["tiny"]
+
+
+def test_a_run_from_before_frames_npz_still_has_its_page(checkout_pages):
+    """With neither frames file, the page shows no frames, but every class's spectrogram and
+    players, and no sound-source table where its summary has none."""
+    page = checkout_pages["old"]
+    assert page.problems == [] and page.clips
+    shown = [file_of(src).name for src, width in page.images if width]
+    assert not [name for name in shown if name.startswith("frames_")]
+    events = {clip["event"] for clip in page.clips}
+    assert {f"spectrogram_{event:02d}.png" for event in events} <= set(shown)
+    headers = [table[0][:2] for table in page.tables]
+    assert headers[0] == ["class", "frequency"] and ["class", "clips"] not in headers
+
+
+def test_a_fresh_checkouts_run_page_shows_each_class_frames(checkout, checkout_page, record):
+    """With no examples.npz, the page draws each class's frames from the committed
+    ``events/frames.npz``: the frames of the steps that made its clips, in their order (as
+    examples.npz holds them), side by side."""
+    events = checkout / "tiny" / "Frostbite" / "aep" / "seed0" / "events"
+    assert not (events / "examples.npz").exists()
+    with np.load(events / "frames.npz") as saved:
+        frames, labels = saved["frames"], saved["events"]
+    with np.load(record / "tiny" / "Frostbite" / "aep" / "seed0" / "events" / "examples.npz") as e:
+        all_frames, all_labels = e["frames"], e["events"]
+    assert checkout_page.problems == []
+    shown = {file_of(src).name: (file_of(src), width) for src, width in checkout_page.images}
+    for event in np.unique(all_labels):
+        kept = frames[labels == event]
+        assert len(kept) == len(list(events.glob(f"clips/event_{event:02d}_*.wav")))
+        assert np.array_equal(kept, all_frames[all_labels == event][: len(kept)])
+        gap = np.full((kept.shape[1], 2), 255)
+        strip = np.hstack([part for frame in kept for part in (frame, gap)][:-1])
+        png, width = shown[f"frames_{event:02d}.png"]
+        assert width == strip.shape[1]
+        # Within a grey level: matplotlib's gray colormap rounds some levels down.
+        assert np.abs(np.round(imread(png)[..., 0] * 255) - strip).max() <= 1
+
+
+def test_the_sound_source_tables_show_the_summarys_shares(checkout, checkout_page):
+    """Per class, its phase-1 clips and the share of them with each source; per class over
+    phase 2, its steps, their sources and its share of the reward; the reward by source."""
+    summary = checkout / "tiny" / "Frostbite" / "aep" / "seed0" / "events" / "summary.json"
+    sources = json.loads(summary.read_text())["sound_sources"]
+    one, two = sources["phase_one"], sources["phase_two"]
+    tables = {
+        tuple(table[0]): (table[1:], caption)
+        for table, caption in zip(checkout_page.tables, checkout_page.captions, strict=True)
+    }
+
+    def shares(values: list[float]) -> list[str]:
+        return [f"{value:.1%}" for value in values]
+
+    rows, caption = tables[("class", "clips", *SHOWN_SOURCES)]
+    assert rows == [
+        [str(event), f"{clips:,}", *shares(row)]
+        for event, (clips, row) in enumerate(zip(one["clips"], one["share"], strict=True))
+    ]
+    assert "can sum above 100%" in caption
+    rows, caption = tables[("class", "steps", *SHOWN_SOURCES, "share of the reward")]
+    assert rows == [
+        [str(event), f"{steps:,}", *shares(row), *shares([reward])]
+        for event, (steps, row, reward) in enumerate(
+            zip(two["steps"], two["share"], two["reward_share"], strict=True)
+        )
+    ]
+    assert "can sum above 100%" in caption
+    rows, _ = tables[tuple(SHOWN_SOURCES)]
+    assert rows == [shares(two["reward_share_by_source"])]
+
+
+def test_a_malformed_sound_sources_entry_is_a_one_line_error(checkout, tmp_path, capsys):
+    root = tmp_path / "checkout"
+    shutil.copytree(checkout, root)
+    path = root / "tiny" / "Frostbite" / "aep" / "seed0" / "events" / "summary.json"
+    summary = json.loads(path.read_text())
+    shares = summary["sound_sources"]["phase_two"]["share"]
+    summary["sound_sources"]["phase_two"]["share"] = shares[1:]  # a class short
+    path.write_text(json.dumps(summary))
+    assert main(["report", str(root), "--html", str(tmp_path / "site")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    wanted = f"phase_two.share is {len(shares) - 1} x 6, not {len(shares)} x 6"
+    assert len(err) == 1 and err[0].startswith(f"error: {path}: ") and wanted in err[0]
+    assert not (tmp_path / "site").exists()
 
 
 def markdown_tables(text: str) -> list[list[list[str]]]:

@@ -3,15 +3,17 @@
 The pages open from ``file://`` with no network and no server: HTML with an inline style sheet,
 no script, PNG figures drawn with matplotlib (as the markdown report's plots are), and each
 event class's example clips as 16-bit WAV files in ``<audio>`` players, at the env's own sample
-rate (31,400 Hz Atari, 44,100 Hz Billiard, 22,050 Hz Doom). Everything a page shows is copied
-into ``OUT``, so the site can be moved or zipped whole.
+rate (31,400 Hz Atari, 44,100 Hz Billiard, 22,050 Hz Doom), and one player per class that
+strings its clips together (a single 65 ms clip is too short to hear, and Chromium shows its
+length as 0:00). Everything a page shows is copied into ``OUT``, so the site can be moved or
+zipped whole.
 
 - ``index.html``: what ``noisy-agents report DIR --out OUT/report.md`` writes (that markdown,
   rendered: the same tables, numbers and plots), then a link to every run and sound analysis;
 - ``runs/<run>/index.html``: one run: its scores, curves (score, intrinsic reward, and for
   AEP's family the phase, the number of event classes and each class's frequency over time),
-  its event classes (frames, spectrogram, frequency, players for its example clips), its
-  config and provenance;
+  its event classes (frames, spectrogram, frequency, players for its example clips, and where
+  the run says what made its sounds, their sources), its config and provenance;
 - ``sounds/<analysis>/index.html``: a ``noisy-agents sounds`` output directory: its table and
   figures, and per env each class's numbers (frequency, level, reward and life-loss lifts)
   and clips.
@@ -24,6 +26,7 @@ import math
 import os
 import re
 import shutil
+import zipfile
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from html import escape
@@ -39,7 +42,7 @@ from matplotlib.ticker import EngFormatter
 from scipy.signal import spectrogram
 
 from noisy_agents.atomic import replaced_directory
-from noisy_agents.audio.wav import read_wav
+from noisy_agents.audio.wav import read_wav, write_wav
 from noisy_agents.errors import UserError
 from noisy_agents.experiments.aggregate import (
     FINAL_FRACTION,
@@ -67,12 +70,21 @@ FREQUENCY_COLUMN = re.compile(r"(?:.*/)?event_freq_(\d+)")
 SOUNDS_CLIPS = "{name}-clips"
 #: Frames of a class drawn beside its spectrogram.
 FRAMES_PER_CLASS = 4
+#: Where a run keeps its classes' example frames, under ``events/``, read in this order: the
+#: frames of its clips' steps (small: the committed record keeps it), then every example's
+#: (``examples.npz``, which the committed record leaves out; older runs have only this).
+FRAMES_FILES = ("frames.npz", "examples.npz")
+#: A class's joined player: its clips in turn with this much silence between them, repeated
+#: until it lasts :data:`JOIN_SECONDS`.
+JOIN_GAP_SECONDS = 0.15
+JOIN_SECONDS = 1.0
 STYLE = """
 body { font: 15px/1.45 system-ui, sans-serif; margin: 1.5em auto; max-width: 72em;
        padding: 0 1em; color: #222; }
 table { border-collapse: collapse; margin: 0.8em 0; }
 th, td { border: 1px solid #ccc; padding: 0.25em 0.6em; vertical-align: middle; }
 th { background: #f3f3f3; }
+caption { text-align: left; font-size: 13px; color: #555; padding-bottom: 0.3em; }
 img { max-width: 100%; }
 pre { background: #f6f6f6; padding: 0.8em; overflow-x: auto; font-size: 13px; }
 code { background: #f3f3f3; padding: 0 0.2em; }
@@ -176,37 +188,72 @@ def _relative(target: Path, page_dir: Path) -> str:
     return Path(os.path.relpath(target, page_dir)).as_posix()
 
 
-def _table(header: Sequence[str], rows: Iterable[Sequence[str]]) -> str:
-    """An HTML table; the cells are HTML already."""
+def _table(header: Sequence[str], rows: Iterable[Sequence[str]], caption: str = "") -> str:
+    """An HTML table, with a caption where one is given; the cells are HTML already."""
     head = "".join(f"<th>{cell}</th>" for cell in header)
     body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in row) + "</tr>\n" for row in rows)
-    return f"<table>\n<thead><tr>{head}</tr></thead>\n<tbody>\n{body}</tbody>\n</table>\n"
+    above = f"<caption>{caption}</caption>\n" if caption else ""
+    return f"<table>\n{above}<thead><tr>{head}</tr></thead>\n<tbody>\n{body}</tbody>\n</table>\n"
 
 
 def _number(value: float, form: str) -> str:
     return format(value, form) if math.isfinite(value) else "–"
 
 
-def _audio(clip: Clip, src: str) -> str:
-    """A player for ``clip``, copied to ``src``; its data attributes say what it should hold."""
+def _audio(clip: Clip, src: str, kind: str) -> str:
+    """A player for ``clip``, copied to ``src``; its data attributes say what it should hold
+    (``kind``: ``clip``, one example clip, or ``joined``, a class's clips strung together)."""
     return (
-        f'<audio controls preload="metadata" src="{escape(src)}" data-event="{clip.event}" '
-        f'data-samples="{len(clip.samples)}" data-rate="{clip.sample_rate}"></audio>'
+        f'<audio controls preload="metadata" src="{escape(src)}" data-kind="{kind}" '
+        f'data-event="{clip.event}" data-samples="{len(clip.samples)}" '
+        f'data-rate="{clip.sample_rate}"></audio>'
     )
 
 
 def _players(clips: Sequence[Clip], page_dir: Path, folder: str) -> str:
-    """Players for ``clips``, copied into ``page_dir/folder``, with their rate and length."""
+    """A class's players, written into ``page_dir/folder``: one of its ``clips`` joined
+    (:func:`_joined_clip`), then one per clip (copied), with their rate and length."""
     if not clips:
         return "no example clip"
     (page_dir / folder).mkdir(parents=True, exist_ok=True)
-    players = []
+    joined, played = _joined_clip(clips, page_dir / folder)
+    which = "its clip" if len(clips) == 1 else f"its {len(clips)} clips in turn"
+    repeated = " repeated to" if played > len(clips) else ""
+    players = [
+        _audio(joined, f"{folder}/{joined.path.name}", "joined"),
+        f'<span class="clip">{which}, {JOIN_GAP_SECONDS * 1000:.0f} ms apart,{repeated} '
+        f"{joined.seconds:.2f} s</span>",
+    ]
     for clip in clips:
         shutil.copyfile(clip.path, page_dir / folder / clip.path.name)
-        players.append(_audio(clip, f"{folder}/{clip.path.name}"))
+        players.append(_audio(clip, f"{folder}/{clip.path.name}", "clip"))
     first = clips[0]
-    caption = f"{first.sample_rate:,} Hz, {first.seconds * 1000:.1f} ms each"
+    caption = f"each: {first.sample_rate:,} Hz, {first.seconds * 1000:.1f} ms"
     return "".join(players) + f'<span class="clip">{caption}</span>'
+
+
+def _joined_clip(clips: Sequence[Clip], directory: Path) -> tuple[Clip, int]:
+    """One event class's ``clips`` strung together, written to
+    ``directory/event_<class>_joined.wav``: each in turn, :data:`JOIN_GAP_SECONDS` apart,
+    repeated until it lasts :data:`JOIN_SECONDS`, so that a person hears the class (and a
+    browser shows its length) where a single clip is too short; and how many clips it plays."""
+    first = clips[0]
+    if any(clip.sample_rate != first.sample_rate for clip in clips):
+        rates = sorted({clip.sample_rate for clip in clips})
+        raise UserError(
+            f"{first.path.parent}: the clips of class {first.event} differ in sample rate {rates}"
+        )
+    gap = np.zeros(round(JOIN_GAP_SECONDS * first.sample_rate), dtype=np.float32)
+    parts, length, played = [first.samples], len(first.samples), 1
+    while played < len(clips) or length < JOIN_SECONDS * first.sample_rate:
+        clip = clips[played % len(clips)]
+        parts += [gap, clip.samples]
+        length += len(gap) + len(clip.samples)
+        played += 1
+    path = directory / f"event_{first.event:02d}_joined.wav"
+    samples = np.concatenate(parts)
+    write_wav(path, samples, first.sample_rate)
+    return Clip(first.event, path, first.sample_rate, samples), played
 
 
 def _copy_image(source: Path, page_dir: Path, alt: str) -> str:
@@ -334,11 +381,12 @@ def _class_frequencies(metrics: Mapping[str, np.ndarray]) -> dict[int, np.ndarra
 
 def _events_section(run: RunData, page_dir: Path) -> str:
     """A row per event class: its frames and spectrogram, its mean frequency after phase 1,
-    and players for its example clips (AEP's family; empty for other methods)."""
+    and players for its example clips; then, where the run's summary says what made its
+    sounds, their sources (AEP's family; empty for other methods)."""
     clips = read_clips(run.path / "events" / "clips")
     if not clips:
         return ""
-    frames = _example_frames(run.path / "events" / "examples.npz")
+    frames = _example_frames(run.path / "events")
     frequencies = _class_frequencies(run.metrics)
     rows = [
         _class_row(event, clips.get(event, []), frames.get(event), frequencies.get(event), page_dir)
@@ -347,7 +395,8 @@ def _events_section(run: RunData, page_dir: Path) -> str:
     sources = (
         "frames of steps that made clips of the class, the spectrogram of its first clip"
         if frames
-        else "the spectrogram of its first clip (no frames: the run directory has no "
+        else "the spectrogram of its first clip (no frames: the run predates "
+        "<code>events/frames.npz</code>, and its directory has no "
         "<code>events/examples.npz</code>, which the committed record leaves out)"
     )
     gallery = (
@@ -359,6 +408,7 @@ def _events_section(run: RunData, page_dir: Path) -> str:
         "steps whose clip is of the class, over the rollouts after phase 1.</p>\n"
         + _table(("class", "frequency", "frames and spectrogram", "example clips"), rows)
         + (f"<p>The event gallery, with frames:</p>{gallery}" if gallery else "")
+        + _sound_sources_section(SoundSources.read(run.path / "events" / "summary.json"))
     )
 
 
@@ -390,13 +440,135 @@ def _class_row(
     )
 
 
-def _example_frames(path: Path) -> dict[int, np.ndarray]:
-    """The frames of each class's examples in ``events/examples.npz`` (``{}`` without it)."""
-    if not path.is_file():
+def _example_frames(directory: Path) -> dict[int, np.ndarray]:
+    """The frames of each class's examples in the run's ``events/`` ``directory``, from the
+    first of :data:`FRAMES_FILES` it holds (``{}`` where it holds none)."""
+    path = next((directory / name for name in FRAMES_FILES if (directory / name).is_file()), None)
+    if path is None:
         return {}
-    with np.load(path) as examples:
-        events, frames = examples["events"], examples["frames"]
+    try:
+        with np.load(path) as examples:
+            events, frames = examples["events"], examples["frames"]
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as error:
+        raise UserError(f"{path}: not a file of event examples ({error})") from None
     return {int(e): frames[events == e] for e in np.unique(events)}
+
+
+@dataclass(frozen=True)
+class SoundSources:
+    """What made the sounds of a run's event classes, where the env says (Billiard's contacts,
+    by kind): the ``sound_sources`` entry of its ``events/summary.json``.
+
+    A class's shares are the fractions of its steps that had each source ("none": no source, so
+    the clip holds earlier impacts' tails or silence); a step can have several sources, so a
+    class's shares can sum above 1. The phase-2 fields are ``None`` where the run never reached
+    phase 2.
+    """
+
+    names: tuple[str, ...]  #: each source as shown: ``agent-object``, ..., ``none``
+    clips: np.ndarray  #: ``(K,)`` phase 1's clips (those K-means ran on) of each class
+    clip_share: np.ndarray  #: ``(K, S)`` the share of a class's phase-1 clips with each source
+    steps: np.ndarray | None  #: ``(K,)`` phase 2's steps of each (observed) class
+    step_share: np.ndarray | None  #: ``(K, S)`` as ``clip_share``, over phase 2's steps
+    reward_share: np.ndarray | None  #: ``(K,)`` phase 2's intrinsic reward earned on each class
+    reward_by_source: np.ndarray | None  #: ``(S,)`` ... earned on steps with each source
+
+    @classmethod
+    def read(cls, summary: Path) -> SoundSources | None:
+        """The entry of the ``summary`` file; ``None`` where it or the entry is missing."""
+        if not summary.is_file():
+            return None
+        try:
+            entry = json.loads(summary.read_text()).get("sound_sources")
+            if entry is None:
+                return None
+            names = tuple(
+                str(name).removesuffix("_contacts").replace("_", "-") for name in entry["names"]
+            )
+            one, two = entry["phase_one"], entry.get("phase_two")
+            classes = (len(one["clips"]),)
+            grid = (*classes, len(names))
+            phase_two = (None,) * 4
+            if two is not None:
+                phase_two = (
+                    _shaped(two, "steps", classes, "phase_two"),
+                    _shaped(two, "share", grid, "phase_two"),
+                    _shaped(two, "reward_share", classes, "phase_two"),
+                    _shaped(two, "reward_share_by_source", (len(names),), "phase_two"),
+                )
+            return cls(
+                names,
+                _shaped(one, "clips", classes, "phase_one"),
+                _shaped(one, "share", grid, "phase_one"),
+                *phase_two,
+            )
+        except KeyError as error:
+            raise UserError(f"{summary}: its sound_sources entry has no {error}") from None
+        except (TypeError, ValueError, AttributeError) as error:
+            raise UserError(f"{summary}: a malformed sound_sources entry ({error})") from None
+
+
+def _shaped(entry: Mapping[str, Any], key: str, shape: tuple[int, ...], phase: str) -> np.ndarray:
+    """``entry[key]`` as a float array of ``shape``; a ``ValueError`` that names it otherwise."""
+    array = np.asarray(entry[key], dtype=float)
+    if array.shape != shape:
+        sizes = " x ".join(map(str, array.shape)) or "a number"
+        raise ValueError(f"{phase}.{key} is {sizes}, not {' x '.join(map(str, shape))}")
+    return array
+
+
+def _sound_sources_section(sources: SoundSources | None) -> str:
+    """Tables of what made each event class's sounds (:class:`SoundSources`): per class, its
+    phase-1 clips and their sources; over phase 2, its steps, their sources and its share of
+    the intrinsic reward, and the reward's share by source. Empty without them."""
+    if sources is None:
+        return ""
+    names = [escape(name) for name in sources.names]
+    several = (
+        "A step can have several sources, so a class's shares of them can sum above 100%; "
+        "none: the step had no source (its sound is earlier impacts' tails, or silence)."
+    )
+    body = [
+        "<h3>What made the classes' sounds</h3>\n",
+        _table(
+            ("class", "clips", *names),
+            (
+                (str(event), f"{clips:,.0f}", *(_number(v, ".1%") for v in shares))
+                for event, (clips, shares) in enumerate(
+                    zip(sources.clips, sources.clip_share, strict=True)
+                )
+            ),
+            "Phase 1: each class's clips (those K-means ran on) and the share of them whose "
+            f"step had each sound source. {several}",
+        ),
+    ]
+    if sources.steps is None:
+        return "".join([*body, "<p>The run never reached phase 2.</p>\n"])
+    rows = zip(sources.steps, sources.step_share, sources.reward_share, strict=True)
+    body += [
+        _table(
+            ("class", "steps", *names, "share of the reward"),
+            (
+                (
+                    str(event),
+                    f"{steps:,.0f}",
+                    *(_number(v, ".1%") for v in shares),
+                    _number(reward, ".1%"),
+                )
+                for event, (steps, shares, reward) in enumerate(rows)
+            ),
+            "Phase 2: the steps of each observed class, the share of them with each sound "
+            "source, and the share of phase 2's intrinsic reward (the classifier's error, "
+            f"before normalisation) earned on them. {several}",
+        ),
+        _table(
+            names,
+            [[_number(v, ".1%") for v in sources.reward_by_source]],
+            "The share of phase 2's intrinsic reward earned on steps with each sound source "
+            "(a step with several counts for each).",
+        ),
+    ]
+    return "".join(body)
 
 
 # -------------------------------------------------------------------------------- figures

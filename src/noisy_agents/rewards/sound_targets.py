@@ -371,27 +371,37 @@ class EventClasses(Target):
 
     @override
     def save_artifacts(self, directory: Path) -> None:
-        """``centres.npy``, ``examples.npz`` and the first :data:`CLIPS_PER_EVENT` example clips
-        of each class as ``clips/event_<class>_<i>.wav`` at the env's sample rate."""
+        """``centres.npy``; ``examples.npz`` (every kept example's frame, clip and class); the
+        first :data:`CLIPS_PER_EVENT` example clips of each class as
+        ``clips/event_<class>_<i>.wav`` at the env's sample rate; and ``frames.npz``, the frames
+        of the steps that made those clips, in their order (``frames``, ``events``).
+
+        ``examples.npz`` is too large to commit with a run; ``frames.npz`` is small enough, so
+        that the web report of a fresh checkout's record shows each class's frames too."""
         if self.num_events:
             np.save(directory / "centres.npy", self.event_centres.numpy())
         if not self.examples:
             return
         frames, clips, events = [], [], []
-        for event, pairs in sorted(self.examples.items()):
-            for frame, clip in pairs:
-                frames.append(frame)
-                clips.append(clip)
-                events.append(event)
+        heard = []  # the examples whose clips are kept as WAV files
         clip_dir = directory / "clips"
         clip_dir.mkdir(exist_ok=True)
         for event, pairs in sorted(self.examples.items()):
-            for i, (_, clip) in enumerate(pairs[:CLIPS_PER_EVENT]):
-                write_wav(clip_dir / f"event_{event:02d}_{i}.wav", clip, self.spec.sample_rate)
+            for i, (frame, clip) in enumerate(pairs):
+                if i < CLIPS_PER_EVENT:
+                    write_wav(clip_dir / f"event_{event:02d}_{i}.wav", clip, self.spec.sample_rate)
+                    heard.append(len(events))
+                frames.append(frame)
+                clips.append(clip)
+                events.append(event)
+        all_frames, all_events = np.stack(frames), np.array(events)
         np.savez_compressed(
             directory / "examples.npz",
-            frames=np.stack(frames),
+            frames=all_frames,
             clips=np.stack(clips),
-            events=np.array(events),
+            events=all_events,
             sample_rate=self.spec.sample_rate,
+        )
+        np.savez_compressed(
+            directory / "frames.npz", frames=all_frames[heard], events=all_events[heard]
         )
