@@ -40,7 +40,7 @@ class RolloutCollector:
         self.device = device
         self.action_rng = action_rng
         self.extrinsic_gamma = extrinsic_gamma
-        self.recorder = TransitionRecorder()
+        self.recorder = TransitionRecorder.for_env(envs)
         self.num_actions = int(envs.single_action_space.n)
         # Images reach a GPU from pinned memory without blocking; the action's copy back (which
         # the envs need) is the step's one synchronisation, after which the buffer is free again.
@@ -87,6 +87,8 @@ class RolloutCollector:
             ended = np.logical_or(terminated, truncated)
             rollout.next_observations[t] = step.next_observations
             rollout.sounds[t] = step.sounds
+            if step.sound_sources is not None:
+                rollout.sound_sources[t] = step.sound_sources
             rollout.extrinsic_rewards[t] = torch.from_numpy(np.asarray(reward, dtype=np.float32))
             rollout.dones[t] = torch.from_numpy(ended)
             rollout.bootstraps[t] = 0.0

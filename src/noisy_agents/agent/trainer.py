@@ -89,7 +89,9 @@ def check_rollout_memory(config: TrainConfig) -> None:
     finally:
         probe.close()
     heads = tuple(stream.head for stream in value_streams(config))
-    transition = Rollout.bytes_per_transition(spec.observation_shape, spec.sound_samples, heads)
+    transition = Rollout.bytes_per_transition(
+        spec.observation_shape, spec.sound_samples, heads, len(spec.sound_sources)
+    )
     needed = config.rollout_steps * config.num_envs * transition
     memory = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     if needed > memory:
@@ -219,6 +221,7 @@ class Trainer:
             self.spec.sound_samples,
             tuple(s.head for s in self.streams),
             self.device,
+            len(self.spec.sound_sources),
         )
         progress = tqdm(
             total=config.steps,

@@ -8,6 +8,7 @@ learning curves and interval plots. The statistics are
 
 from __future__ import annotations
 
+import json
 from collections import Counter
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -612,6 +613,7 @@ def _game_section(
     if OURS in scores[primary]:
         lines += _comparison_table(sweep, tests, env)
     lines += _counters_table(env, column, groups, sweep.metric, primary)
+    lines += _event_sources_tables(env, groups)
     return lines
 
 
@@ -685,6 +687,79 @@ def _counters_table(
             )
         lines.append(f"| {method} | " + " | ".join(cells) + " |")
     return [*lines, ""]
+
+
+def _event_sources_tables(env: str, groups: Mapping[tuple[str, str], list[RunData]]) -> list[str]:
+    """What the event classes of the game's AEP runs hear, where the env says what made each
+    sound (Billiard's contacts, ``events/summary.json``'s ``sound_sources``): per run, the
+    classes each kind makes most of and the share of phase 2's reward earned on each kind; then
+    every class of every run."""
+    heard = [
+        (run, sources)
+        for (game, _), runs in sorted(groups.items())
+        if game == env
+        for run in sorted(runs, key=lambda r: r.config.seed)
+        if (sources := _sound_sources(run)) is not None
+    ]
+    if not heard:
+        return []
+    kinds = [COUNTER_NAMES.get(name, name) for name in heard[0][1]["names"]]
+    lines = [
+        "What the event classes hear: per run, the number of classes of which one kind of contact "
+        "makes at least half the phase-1 clips (mixed: none does), and the share of phase 2's "
+        "intrinsic reward earned on steps with each kind (none: a step without a contact, whose "
+        "sound is earlier hits' ringing or silence; a step with two kinds counts in both):",
+        "",
+        "| run | classes | "
+        + " | ".join(f"{kind}: classes / reward" for kind in kinds)
+        + " | mixed |",
+        "|---|---:|" + "---:|" * (len(kinds) + 1),
+    ]
+    for run, sources in heard:
+        share = np.array(sources["phase_one"]["share"])
+        clips = np.array(sources["phase_one"]["clips"])
+        mostly = np.where(share.max(axis=1) >= 0.5, share.argmax(axis=1), len(kinds))[clips > 0]
+        reward = sources.get("phase_two", {}).get("reward_share_by_source", [np.nan] * len(kinds))
+        cells = [f"{np.sum(mostly == k)} / {reward[k]:.2f}" for k in range(len(kinds))]
+        lines.append(
+            f"| {run.name} | {len(clips)} | "
+            + " | ".join(cells)
+            + f" | {np.sum(mostly == len(kinds))} |"
+        )
+    lines += [
+        "",
+        "Every class: its phase-1 clips, the share of them with each kind, and its share "
+        "of phase 2's reward.",
+        "",
+    ]
+    for run, sources in heard:
+        reward_share = sources.get("phase_two", {}).get("reward_share", [])
+        lines += [
+            f"| {run.name}: class | clips | " + " | ".join(kinds) + " | reward |",
+            "|---|---:|" + "---:|" * (len(kinds) + 1),
+        ]
+        for event, (clips, share) in enumerate(
+            zip(sources["phase_one"]["clips"], sources["phase_one"]["share"], strict=True)
+        ):
+            reward = f"{reward_share[event]:.2f}" if reward_share else "–"
+            lines.append(
+                f"| {event} | {clips} | " + " | ".join(f"{s:.2f}" for s in share) + f" | {reward} |"
+            )
+        lines.append("")
+    return lines
+
+
+def _sound_sources(run: RunData) -> dict[str, Any] | None:
+    """The run's ``events/summary.json`` ``sound_sources``, if it has them."""
+    path = run.path / "events" / "summary.json"
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text()).get("sound_sources")
+    except ValueError as error:
+        raise UserError(
+            f"{path} is not valid JSON ({error}): restore it with git, or delete it"
+        ) from None
 
 
 def _provenance(runs: Iterable[RunData]) -> str:

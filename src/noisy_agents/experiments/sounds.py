@@ -188,7 +188,7 @@ def record_vector_env(
     generator = torch.Generator().manual_seed(seed)
     length = steps // num_envs
     obs, info = envs.reset()
-    recorder = TransitionRecorder()
+    recorder = TransitionRecorder.for_env(envs)
     recorder.start(obs)
     sample_rate = int(envs.metadata["sound_sample_rate"])
     n_samples = obs["sound"].shape[1]

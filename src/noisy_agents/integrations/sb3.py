@@ -77,7 +77,7 @@ class HearingVecEnv(VecEnv):
             num_envs, self.envs.single_observation_space["image"], self.envs.single_action_space
         )
         self._actions: np.ndarray | None = None
-        self._recorder = TransitionRecorder()
+        self._recorder = TransitionRecorder.for_env(self.envs)
         self._recorded: list[Transitions] | None = None
 
     def spec(self) -> EnvSpec:

@@ -61,7 +61,7 @@ class IntrinsicRewardVectorWrapper(VectorWrapper):
         self.int_coef = int_coef
         self.intrinsic_only = intrinsic_only
         self.seed = seed
-        self._recorder = TransitionRecorder()
+        self._recorder = TransitionRecorder.for_env(env)
         self._pending: list[Transitions] = []
         self._started = False
 

@@ -100,7 +100,9 @@ class AEPFamily(IntrinsicReward):
     def __init__(self, spec: EnvSpec, device: torch.device, seed: int = 0, **options: Any) -> None:
         super().__init__(spec, device, seed, **options)
         self.sound_features = BatchSoundFeatures(spec, self.options.features, device=device)
-        self.collector = self.phase_one(self.sound_features.feature_names, self.options, seed)
+        self.collector = self.phase_one(
+            self.sound_features.feature_names, self.options, seed, len(spec.sound_sources)
+        )
         self.phase = COLLECT
         #: The module's minibatch order (phase 2's), checkpointed with it.
         self.generator = torch.Generator().manual_seed(seed)
@@ -130,7 +132,7 @@ class AEPFamily(IntrinsicReward):
     def compute(self, batch: Transitions) -> torch.Tensor:
         features = self.sound_features(batch)
         if self.phase == COLLECT:
-            return self.collector.observe(features)
+            return self.collector.observe(features, batch.sound_sources)
         return self.target.compute(batch, features)
 
     @override
@@ -188,6 +190,7 @@ class AEPFamily(IntrinsicReward):
             "collected_steps": self.collected_steps,
             "n_events": self.target.num_events if self.target else 0,
             "sample_rate": self.spec.sample_rate,
+            **(self.target.summary() if self.target is not None else {}),
         }
         (directory / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         if self.target is not None:

@@ -38,6 +38,9 @@ class EnvSpec:
     num_actions: int
     sound_samples: int  #: audio samples per step clip
     sample_rate: int  #: audio sample rate in Hz
+    #: The ``info`` counts that say what made a step's sound (:func:`sound_sources`); ``()``
+    #: for envs that do not say.
+    sound_sources: tuple[str, ...] = ()
 
     @classmethod
     def of(cls, env: Any) -> EnvSpec:
@@ -49,7 +52,15 @@ class EnvSpec:
             num_actions=int(actions.n),
             sound_samples=int(observations["sound"].shape[0]),
             sample_rate=int(env.metadata["sound_sample_rate"]),
+            sound_sources=sound_sources(env),
         )
+
+
+def sound_sources(env: Any) -> tuple[str, ...]:
+    """What an env says made each step's sound: the ``info`` keys, named in its
+    ``metadata["sound_sources"]``, whose per-step counts label the step's clip (Billiard: its
+    contact kinds, so that one can see what AEP's event classes hear)."""
+    return tuple(env.metadata.get("sound_sources", ()))
 
 
 @dataclass
@@ -60,7 +71,9 @@ class Transitions:
     ``observation_sounds[i]`` is the audio that arrived with ``observations[i]`` (the previous
     step's clip; silence at an episode's first step), what an agent has heard when it acts.
     At an episode's end, ``next_observations`` and ``sounds`` hold that episode's true final
-    observation.
+    observation. ``sound_sources[i, j]`` counts the env's ``EnvSpec.sound_sources[j]`` in step
+    ``i`` (what made its sound: Billiard's contacts of each kind); ``None`` for envs that do
+    not say, and from loops that do not record it.
     ``derived`` lets a module compute something once per batch (say, sound features) in
     ``compute`` and reuse it in ``update``; keys are the module's own.
     """
@@ -71,6 +84,7 @@ class Transitions:
     sounds: torch.Tensor  #: float32 ``(N, n_samples)`` in [-1, 1]
     num_envs: int
     observation_sounds: torch.Tensor  #: float32 ``(N, n_samples)`` in [-1, 1]
+    sound_sources: torch.Tensor | None = None  #: int16 ``(N, len(EnvSpec.sound_sources))``
     derived: dict[str, Any] = field(default_factory=dict)
     _frames: dict[str, FloatFrames] = field(default_factory=dict, repr=False)
 

@@ -25,7 +25,7 @@ def random_rollout(
     ``sound``, autoreset SAME_STEP), starting at ``observation``; the transitions, flattened
     time-major, and the observation the envs stand at after them."""
     num_envs, num_actions = envs.num_envs, int(envs.single_action_space.n)
-    recorder = TransitionRecorder()
+    recorder = TransitionRecorder.for_env(envs)
     recorder.start(observation)
     recorded = []
     for _ in range(steps):

@@ -7,17 +7,21 @@ they agree on the two details that are easy to get wrong with autoreset SAME_STE
 - at an episode's end the step returns the *next* episode's first observation; the transition
   holds the true final one, from ``info["final_obs"]``;
 - the sound an observation arrived with is the one the env returned with it: a step's clip, or
-  whatever the env's reset gives (silence for every env of ours: no step produced it).
+  whatever the env's reset gives (silence for every env of ours: no step produced it);
+- what made a step's sound (the env's :func:`~noisy_agents.rewards.base.sound_sources`) is in
+  the step's ``info``, or in ``info["final_info"]`` where the step ended an episode.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 import torch
+from gymnasium.vector import VectorEnv
 
-from noisy_agents.rewards.base import Transitions
+from noisy_agents.rewards.base import Transitions, sound_sources
 
 
 class TransitionRecorder:
@@ -27,11 +31,21 @@ class TransitionRecorder:
 
     Call :meth:`start` with a reset's observation, then :meth:`record` with every step's
     action and return values.
+
+    Args:
+        sound_sources: the ``info`` counts to record as ``Transitions.sound_sources``
+            (:meth:`for_env` takes the env's own); none by default.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, sound_sources: Sequence[str] = ()) -> None:
+        self.sound_sources = tuple(sound_sources)
         self._image: np.ndarray | None = None
         self._sound: np.ndarray | None = None
+
+    @classmethod
+    def for_env(cls, envs: VectorEnv) -> TransitionRecorder:
+        """A recorder of ``envs``'s steps, with what the env says made their sounds."""
+        return cls(sound_sources(envs))
 
     @property
     def observation(self) -> dict[str, np.ndarray]:
@@ -71,7 +85,17 @@ class TransitionRecorder:
             sounds=torch.from_numpy(sounds),
             num_envs=len(next_images),
             observation_sounds=torch.from_numpy(start["sound"]),
+            sound_sources=self._sources(info, ended) if self.sound_sources else None,
         )
+
+    def _sources(self, info: dict[str, Any], ended: np.ndarray) -> torch.Tensor:
+        """int16 ``(num_envs, len(sound_sources))``: each env's counts of this step; an ended
+        episode's from its final info (``info`` holds the next episode's reset there)."""
+        counts = np.stack([np.asarray(info[name]) for name in self.sound_sources], axis=1)
+        for env_index in ended:
+            final = info["final_info"]
+            counts[env_index] = [final[name][env_index] for name in self.sound_sources]
+        return torch.from_numpy(counts.astype(np.int16))
 
 
 def concatenate(steps: list[Transitions]) -> Transitions:
@@ -83,4 +107,7 @@ def concatenate(steps: list[Transitions]) -> Transitions:
         sounds=torch.cat([step.sounds for step in steps]),
         num_envs=steps[0].num_envs,
         observation_sounds=torch.cat([step.observation_sounds for step in steps]),
+        sound_sources=None
+        if any(step.sound_sources is None for step in steps)
+        else torch.cat([step.sound_sources for step in steps]),
     )

@@ -67,7 +67,8 @@ class SoundFeatureSpace:
 
 class OnlineSoundClusters:
     """Phase 1's online clustering in a :class:`SoundFeatureSpace`, with a bounded reservoir of
-    the raw features it has seen (for K-means)."""
+    the raw features it has seen (for K-means), and beside each what made its sound where the
+    env says (``source_count`` counts per clip; a row of -1 where the loop did not say)."""
 
     def __init__(
         self,
@@ -76,6 +77,7 @@ class OnlineSoundClusters:
         max_clusters: int,
         max_collected: int,
         seed: int,
+        source_count: int = 0,
     ) -> None:
         dim = len(feature_names)
         self.threshold = threshold
@@ -85,12 +87,14 @@ class OnlineSoundClusters:
         self.centres = np.zeros((0, dim), dtype=np.float64)  # raw feature space
         self.counts = np.zeros(0, dtype=np.int64)
         self.collected = np.zeros((0, dim), dtype=np.float32)
+        self.collected_sources = np.zeros((0, source_count), dtype=np.int16)
         self.seen = 0
         self.steps_since_growth = 0
         self.rng = np.random.default_rng(seed)
 
-    def observe(self, features: np.ndarray) -> np.ndarray:
-        """Novelty of each clip in order (distance before it joins), updating the clusters."""
+    def observe(self, features: np.ndarray, sources: np.ndarray | None = None) -> np.ndarray:
+        """Novelty of each clip in order (distance before it joins), updating the clusters;
+        ``sources``: what made each clip's sound, kept with the clips collected."""
         self.space.update(features)
         scale = self.space.scale().numpy()
         novelty = np.zeros(len(features), dtype=np.float32)
@@ -107,7 +111,9 @@ class OnlineSoundClusters:
             else:
                 self.counts[nearest] += 1
                 self.centres[nearest] += (feature - self.centres[nearest]) / self.counts[nearest]
-        self._collect(features)
+        if sources is None:
+            sources = np.full((len(features), self.collected_sources.shape[1]), -1, np.int16)
+        self._collect(features, sources)
         return novelty
 
     def _open(self, feature: np.ndarray) -> None:
@@ -115,18 +121,20 @@ class OnlineSoundClusters:
         self.counts = np.append(self.counts, 1)
         self.steps_since_growth = 0
 
-    def _collect(self, features: np.ndarray) -> None:
+    def _collect(self, features: np.ndarray, sources: np.ndarray) -> None:
         """Reservoir sampling (Vitter's algorithm R) keeps a uniform sample of all clips seen."""
         room = self.max_collected - len(self.collected)
         if room > 0:
             self.collected = np.concatenate([self.collected, features[:room]])
+            self.collected_sources = np.concatenate([self.collected_sources, sources[:room]])
             self.seen += len(features[:room])
-            features = features[room:]
-        for feature in features:
+            features, sources = features[room:], sources[room:]
+        for feature, source in zip(features, sources, strict=True):
             self.seen += 1
             slot = int(self.rng.integers(0, self.seen))
             if slot < self.max_collected:
                 self.collected[slot] = feature
+                self.collected_sources[slot] = source
 
     def state_dict(self) -> dict[str, Any]:
         """Centres, counts and the collected reservoir, for a checkpoint."""
@@ -135,6 +143,7 @@ class OnlineSoundClusters:
             "centres": torch.from_numpy(self.centres.copy()),
             "counts": torch.from_numpy(self.counts.copy()),
             "collected": torch.from_numpy(self.collected.copy()),
+            "collected_sources": torch.from_numpy(self.collected_sources.copy()),
             "seen": self.seen,
             "steps_since_growth": self.steps_since_growth,
             "rng": self.rng.bit_generator.state,
@@ -146,6 +155,10 @@ class OnlineSoundClusters:
         self.centres = state["centres"].numpy().copy()
         self.counts = state["counts"].numpy().copy()
         self.collected = state["collected"].numpy().copy()
+        # Checkpoints from before sources were kept: their clips' sources are unknown.
+        unknown = torch.full((len(self.collected), self.collected_sources.shape[1]), -1)
+        sources = state.get("collected_sources", unknown.to(torch.int16))
+        self.collected_sources = sources.numpy().copy()
         self.seen = int(state["seen"])
         self.steps_since_growth = int(state["steps_since_growth"])
         self.rng.bit_generator.state = state["rng"]
@@ -180,20 +193,30 @@ class Collector:
     #: Whether the agent acts uniformly at random (and learns nothing) while collecting.
     random_policy: ClassVar[bool] = False
 
-    def __init__(self, feature_names: list[str], options: CollectionOptions, seed: int) -> None:
+    def __init__(
+        self,
+        feature_names: list[str],
+        options: CollectionOptions,
+        seed: int,
+        source_count: int = 0,
+    ) -> None:
         self.clusters = OnlineSoundClusters(
             feature_names,
             options.novelty_threshold,
             options.max_clusters,
             options.max_collected,
             seed,
+            source_count,
         )
         #: Agent steps heard so far.
         self.steps = 0
 
-    def observe(self, features: torch.Tensor) -> torch.Tensor:
-        """The novelty of each clip (float32 ``(N,)``), after which it joins the clusters."""
-        novelty = self.clusters.observe(features.numpy())
+    def observe(self, features: torch.Tensor, sources: torch.Tensor | None = None) -> torch.Tensor:
+        """The novelty of each clip (float32 ``(N,)``), after which it joins the clusters;
+        ``sources``: what made each clip's sound (``Transitions.sound_sources``), if known."""
+        novelty = self.clusters.observe(
+            features.numpy(), None if sources is None else sources.numpy()
+        )
         self.steps += len(features)
         return torch.from_numpy(novelty)
 

@@ -30,6 +30,7 @@ from noisy_agents.nn import FRAME_DTYPES, ConvEncoder, autocast
 from noisy_agents.rewards.base import EnvSpec, Transitions
 from noisy_agents.rewards.options import NetworkOptions, option
 from noisy_agents.rewards.sound_clusters import OnlineSoundClusters
+from noisy_agents.rewards.sound_sources import SourceShares
 
 EXAMPLES_PER_EVENT = 6
 #: Example clips per event class kept as WAV files (``events/clips/``), small enough to commit
@@ -155,7 +156,7 @@ class Target(ABC):
             outputs = self.classifier(frames.all(), batch.actions.to(self.device))
         outputs = outputs.float()
         errors = self._errors(outputs, targets.to(self.device)).cpu()
-        self._last = self._rollout_metrics(batch, outputs.cpu(), targets)
+        self._last = self._rollout_metrics(batch, outputs.cpu(), targets, errors)
         return errors
 
     def update(self, batch: Transitions, features: torch.Tensor) -> dict[str, float]:
@@ -180,6 +181,10 @@ class Target(ABC):
 
     def save_artifacts(self, directory: Path) -> None:  # noqa: B027 - most targets have none
         """Write the target's human-facing results under the run's ``events/``."""
+
+    def summary(self) -> dict[str, Any]:
+        """Entries of the run's ``events/summary.json`` (none by default)."""
+        return {}
 
     def state_dict(self) -> dict[str, Any]:
         """The frozen space, the targets, the network and its optimiser."""
@@ -231,9 +236,13 @@ class Target(ABC):
         """The error of each row's prediction: its reward, and its loss."""
 
     def _rollout_metrics(
-        self, batch: Transitions, outputs: torch.Tensor, targets: torch.Tensor
+        self,
+        batch: Transitions,
+        outputs: torch.Tensor,
+        targets: torch.Tensor,
+        errors: torch.Tensor,
     ) -> dict[str, float]:
-        """Scalars to log of a rollout's predictions (none by default)."""
+        """Scalars to log of a rollout's predictions and their ``errors`` (none by default)."""
         return {}
 
 
@@ -318,6 +327,20 @@ class EventClasses(Target):
     ) -> None:
         super().__init__(spec, device, seed, options, generator)
         self.examples: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
+        #: What made the sounds of each class, where the env says (Billiard's contacts).
+        self.sources: SourceShares | None = None
+
+    @override
+    def start(self, clusters: OnlineSoundClusters) -> None:
+        """AEP's start; then, where the env says what made each sound, the sources of each
+        class's collected clips."""
+        super().start(clusters)
+        if self.spec.sound_sources:
+            self.sources = SourceShares(self.spec.sound_sources, self.num_events)
+            collected = self.standardise(torch.from_numpy(clusters.collected))
+            self.sources.count_phase_one(
+                self._targets(collected), torch.from_numpy(clusters.collected_sources)
+            )
 
     @override
     def _define(self, collected: torch.Tensor, online_clusters: int) -> None:
@@ -346,16 +369,43 @@ class EventClasses(Target):
 
     @override
     def _rollout_metrics(
-        self, batch: Transitions, outputs: torch.Tensor, targets: torch.Tensor
+        self,
+        batch: Transitions,
+        outputs: torch.Tensor,
+        targets: torch.Tensor,
+        errors: torch.Tensor,
     ) -> dict[str, float]:
-        """Accuracy and class frequencies to log; keeps gallery examples."""
+        """Accuracy and class frequencies to log; keeps gallery examples, and tallies the
+        reward by class and sound source."""
         self._keep_examples(batch, targets)
+        if self.sources is not None and batch.sound_sources is not None:
+            self.sources.observe(targets, batch.sound_sources, errors)
         counts = torch.bincount(targets, minlength=self.num_events).float()
         frequencies = (counts / counts.sum()).tolist()
         return {
             "accuracy": (outputs.argmax(1) == targets).float().mean().item(),
             **{f"event_freq_{k}": v for k, v in enumerate(frequencies)},
         }
+
+    @override
+    def summary(self) -> dict[str, Any]:
+        """``sound_sources``, where the env says what made each sound
+        (:meth:`SourceShares.summary`)."""
+        return {"sound_sources": self.sources.summary()} if self.sources is not None else {}
+
+    @override
+    def state_dict(self) -> dict[str, Any]:
+        state = super().state_dict()
+        if self.sources is not None:
+            state["sound_sources"] = self.sources.state_dict()
+        return state
+
+    @override
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        if self.spec.sound_sources and "sound_sources" in state:
+            self.sources = SourceShares(self.spec.sound_sources, self.num_events)
+            self.sources.load_state_dict(state["sound_sources"])
 
     def _keep_examples(self, batch: Transitions, labels: torch.Tensor) -> None:
         """A few (frame, clip) pairs per event class for the gallery (not checkpointed)."""

@@ -77,6 +77,9 @@ class BilliardEnv(gym.Env[dict[str, np.ndarray], int]):
         # contact, and each kind of contact (agent_object_contacts: what the paper's claim is
         # about, the agent interacting with objects).
         "episode_counters": ("collisions", *CONTACT_KINDS),
+        # Each step's contacts of each kind label its clip (Transitions.sound_sources), so that
+        # AEP's event classes can be read as the contacts they hear.
+        "sound_sources": CONTACT_KINDS,
     }
 
     def __init__(
