@@ -1,13 +1,16 @@
-# Section 4.3: the physics world. Its extrinsic reward is always 0; reports rank methods by
-# collisions per episode. The paper does not say how many seeds; we use 3.
+# Section 4.3 at the paper's budget: the physics world for 200K steps with 8 envs (the paper does
+# not say how many seeds; 5, under the record's statistics). Billiard's extrinsic reward is
+# always 0; reports rank methods by the agent's contacts with objects per episode (the paper's
+# claim: AEP makes the agent interact with objects), every kind of contact beside it, and AEP's
+# runs report which contact kinds their event classes hear (events/summary.json).
 version: 1
 name: paper-billiard
-description: "Physics world: Billiard x AEP vs RND vs ICM x 3 seeds, 200K steps, 8 envs, collisions per episode"
+description: "Physics world: Billiard x AEP, ICM, RND, random x 5 seeds, 200K steps, 8 envs, agent-object contacts per episode"
 envs: [Billiard]
-methods: [aep, rnd, icm]
-num_seeds: 3
+methods: [aep, icm, rnd, random]
+num_seeds: 5
 metric: mean
 train:
-  steps: 200000
+  steps: 200000  # the paper's: 195 updates of 8 envs x 128 steps (199,680 steps)
   num_envs: 8
   extrinsic: false
