@@ -15,3 +15,5 @@ steps:
     methods: [audio-visual]
   - sweep: cpu-hard-pilot  # section 4.2's pilot (#41): the round runs it after the waves
     commit: 7e14d30        # the preset is newer than the record's commit
+  - sweep: paper-billiard  # section 4.3 at the paper's 200K steps, with what AEP's classes hear (#41)
+    commit: 48b645e        # contact kinds per event class; the 5-seed, 4-arm preset
