@@ -28,7 +28,10 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import yaml
+
+from noisy_agents.rewards.sound_targets import write_heard_frames
 
 ROOT = Path(__file__).resolve().parents[1]
 QUEUE = ROOT / "experiments" / "record-queue.yaml"
@@ -90,6 +93,18 @@ def finished_uncommitted() -> list[Path]:
     return sorted(ROOT / Path(line).parent for line in untracked if line.endswith("/done"))
 
 
+def add_heard_frames(run: Path) -> bool:
+    """Give a run trained before AEP saved ``events/frames.npz`` (the record's fixed commit may
+    be older) the frames its web page shows, from its uncommitted ``examples.npz``; whether it
+    wrote them."""
+    events = run / "events"
+    if not (events / "examples.npz").is_file() or (events / "frames.npz").exists():
+        return False
+    with np.load(events / "examples.npz") as examples:
+        write_heard_frames(events, examples["frames"], examples["events"])
+    return True
+
+
 def commit_finished(report: bool = True) -> int:
     """Commit every finished, uncommitted run with its sweep.json (and the regenerated results
     page); the number of runs committed."""
@@ -114,6 +129,8 @@ def commit_finished(report: bool = True) -> int:
             page = "docs/results.md regenerated"
         else:
             log(f"report failed, committing the runs alone: {made.stderr.strip()[-300:]}")
+    for run in runs:
+        add_heard_frames(run)
     sweeps = sorted({run.relative_to(ROOT / "results").parts[0] for run in runs})
     paths = [str(run.relative_to(ROOT)) for run in runs]
     paths += [f"results/{sweep}/sweep.json" for sweep in sweeps]

@@ -433,25 +433,30 @@ class EventClasses(Target):
         if not self.examples:
             return
         frames, clips, events = [], [], []
-        heard = []  # the examples whose clips are kept as WAV files
         clip_dir = directory / "clips"
         clip_dir.mkdir(exist_ok=True)
         for event, pairs in sorted(self.examples.items()):
             for i, (frame, clip) in enumerate(pairs):
                 if i < CLIPS_PER_EVENT:
                     write_wav(clip_dir / f"event_{event:02d}_{i}.wav", clip, self.spec.sample_rate)
-                    heard.append(len(events))
                 frames.append(frame)
                 clips.append(clip)
                 events.append(event)
-        all_frames, all_events = np.stack(frames), np.array(events)
         np.savez_compressed(
             directory / "examples.npz",
-            frames=all_frames,
+            frames=np.stack(frames),
             clips=np.stack(clips),
-            events=all_events,
+            events=np.array(events),
             sample_rate=self.spec.sample_rate,
         )
-        np.savez_compressed(
-            directory / "frames.npz", frames=all_frames[heard], events=all_events[heard]
-        )
+        write_heard_frames(directory, np.stack(frames), np.array(events))
+
+
+def write_heard_frames(directory: Path, frames: np.ndarray, events: np.ndarray) -> None:
+    """``directory/frames.npz``: of the examples (``frames`` and ``events`` in
+    ``examples.npz``'s order), the frames of each class's first :data:`CLIPS_PER_EVENT`, whose
+    clips are kept as WAV files (``frames``, ``events``). Also makes it for a run saved before
+    ``frames.npz`` was, from its ``examples.npz``."""
+    rank = np.array([np.sum(events[:i] == event) for i, event in enumerate(events)], dtype=int)
+    heard = rank < CLIPS_PER_EVENT
+    np.savez_compressed(directory / "frames.npz", frames=frames[heard], events=events[heard])
