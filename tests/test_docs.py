@@ -1,10 +1,10 @@
 """Docs that run: every ```python block of README.md and docs/*.md is executed here.
 
 Each block runs as a reader would paste it: in a fresh namespace, in a temporary working
-directory (so that it writes nothing into the repository). A block may register a Gymnasium env
-or a reward method, as the docs show how to; both registries are restored after it. A marker, an
-HTML comment (invisible on the site, visible in the source) on the last non-blank line before the
-fence, makes the few exceptions explicit:
+directory (so that it writes nothing into the repository). A block may register a Gymnasium env,
+an env family or a reward method, as the docs show how to; the registries are restored after it.
+A marker, an HTML comment (invisible on the site, visible in the source) on the last non-blank
+line before the fence, makes the few exceptions explicit:
 
 - ``<!-- no-run: why -->``: the block is compiled but not run (it trains for minutes, say);
 - ``<!-- excerpt-of: path -->``: the block abridges a file that other tests run; its lines,
@@ -22,6 +22,7 @@ from pathlib import Path
 import gymnasium as gym
 import pytest
 
+from noisy_agents.envs import ENV_FAMILIES
 from noisy_agents.rewards import REWARDS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -77,11 +78,14 @@ def code_lines(text: str) -> list[str]:
 
 @pytest.fixture
 def registries():
-    """Gymnasium's env registry and the reward methods, as they were before the test."""
-    envs, methods = dict(gym.registry), dict(REWARDS)
+    """Gymnasium's env registry, the env families and the reward methods, as they were before the
+    test."""
+    envs, families, methods = dict(gym.registry), dict(ENV_FAMILIES), dict(REWARDS)
     yield
     gym.registry.clear()
     gym.registry.update(envs)
+    ENV_FAMILIES.clear()
+    ENV_FAMILIES.update(families)
     REWARDS.clear()
     REWARDS.update(methods)
 

@@ -1,5 +1,6 @@
 """Any Gymnasium env that hears: the hearing() wrapper, registered ids through make and train,
-and the guide's example env (docs/hearing-envs.md) trained end to end."""
+an env family of one's own, and the guide's example env (docs/hearing-envs.md) trained end to
+end."""
 
 from __future__ import annotations
 
@@ -14,7 +15,16 @@ import pytest
 from noisy_agents.agent.trainer import Trainer
 from noisy_agents.cli import main
 from noisy_agents.config import TrainConfig
-from noisy_agents.envs import make, make_single_env
+from noisy_agents.envs import (
+    ENV_FAMILIES,
+    EnvFamily,
+    make,
+    make_single_env,
+    register_env_family,
+    resolve_env_name,
+    resolved_env_options,
+)
+from noisy_agents.envs.families import canonical
 from noisy_agents.envs.hearing import HearingObservation, audio_to_float, hearing
 from noisy_agents.errors import UserError
 from noisy_agents.runs import RunDirectory
@@ -134,6 +144,54 @@ def test_cli_refuses_an_env_without_its_keys_before_creating_anything(wall_beep,
     assert code == 2 and not run_dir.exists()
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: no image entry 'image'")
+
+
+@pytest.fixture
+def beep_rooms(wall_beep):
+    """The guide's room as an env family of its own, ``BeepRoom``, with one option of its own;
+    unregistered after the test."""
+
+    def make_room(name: str, *, max_episode_steps: int = 50) -> gym.Env:
+        room = gym.wrappers.TimeLimit(wall_beep.WallBeepEnv(), max_episode_steps)
+        return hearing(room, image_key="pixels", sound_key="audio")
+
+    family = EnvFamily(
+        kind="beep-rooms",
+        resolve=lambda name: "BeepRoom" if canonical(name) == "beeproom" else None,
+        build=make_room,
+        names=lambda: ["BeepRoom"],
+    )
+    register_env_family(family)
+    yield family
+    del ENV_FAMILIES[family.kind]
+    gym.registry.pop("noisy_agents/BeepRoom-v0")
+
+
+def test_a_family_of_ones_own_is_made_checked_and_registered_as_the_built_in_ones(beep_rooms):
+    assert resolve_env_name("beep_room") == ("beep-rooms", "BeepRoom")
+    assert resolve_env_name("Pong") == ("atari", "pong")  # asked after the built-in families
+    assert resolved_env_options("BeepRoom", {}) == {"max_episode_steps": 50}  # build's defaults
+    with pytest.raises(UserError, match="max_episode_steps of 'BeepRoom' takes an integer"):
+        resolved_env_options("BeepRoom", {"max_episode_steps": "long"})
+    with pytest.raises(UserError, match="bad option for environment 'BeepRoom'"):
+        make_single_env("BeepRoom", walls=3)
+    with pytest.raises(UserError, match="unknown environment 'BeepRom'; did you mean .*BeepRoom"):
+        resolve_env_name("BeepRom")
+
+    envs = make("BeepRoom", num_envs=2, seed=0, max_episode_steps=10)
+    obs, _ = envs.reset()
+    assert obs["image"].shape == (2, 4, 84, 84) and obs["sound"].shape == (2, 800)
+    assert envs.metadata["sound_sample_rate"] == 16_000
+    for step in range(10):
+        obs, _, terminated, truncated, info = envs.step(np.array([LEFT, STAY]))
+        assert truncated.all() == (step == 9)  # the family's own option
+    envs.close()
+
+    env = gym.make("noisy_agents/BeepRoom-v0", max_episode_steps=5)
+    assert env.reset(seed=0)[0]["image"].shape == (4, 84, 84)
+    env.close()
+    with pytest.raises(ValueError, match="'beep-rooms' is registered twice"):
+        register_env_family(beep_rooms)
 
 
 def test_atari_billiard_and_doom_take_the_same_path():

@@ -17,7 +17,7 @@ from noisy_agents import __version__
 from noisy_agents.config import CHOICES, MAX_SEED, POSITIVE_INTS, TrainConfig, check_torch_threads
 from noisy_agents.errors import Terminated, UserError, sigterm_received, stop_on_sigterm
 from noisy_agents.experiments.aggregate import CURVE_KINDS, run_summary
-from noisy_agents.experiments.spec import preset_config, preset_files
+from noisy_agents.experiments.spec import directory_name, preset_config, preset_files
 from noisy_agents.nn import DEVICES, PRECISIONS, select_device
 from noisy_agents.runs import check_output
 
@@ -184,7 +184,8 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     config = TrainConfig.from_dict(values)
     if config.run_dir is None:
         stamp = time.strftime("%Y%m%d-%H%M%S")
-        config.run_dir = str(Path("runs") / f"{config.env}-{config.method}-s{config.seed}-{stamp}")
+        env, method = directory_name(config.env), directory_name(config.method)
+        config.run_dir = str(Path("runs") / f"{env}-{method}-s{config.seed}-{stamp}")
     return config
 
 
@@ -359,7 +360,7 @@ def run_report(args: argparse.Namespace) -> int:
 
 def run_bench(args: argparse.Namespace) -> int:
     from noisy_agents.bench import WARMUP_UPDATES, run_benchmarks
-    from noisy_agents.rewards import REWARDS
+    from noisy_agents.rewards import REWARDS, reward_class
 
     check_torch_threads(args.torch_threads)
     if args.updates <= WARMUP_UPDATES:
@@ -367,9 +368,11 @@ def run_bench(args: argparse.Namespace) -> int:
             f"--updates must be more than the {WARMUP_UPDATES} untimed warm-up updates, "
             f"got {args.updates}"
         )
-    unknown = [m for m in args.methods or () if m not in REWARDS]
+    unknown = [m for m in args.methods or () if m not in REWARDS and ":" not in m]
     if unknown:
         raise UserError(f"unknown method(s) {', '.join(unknown)}; choose from {', '.join(REWARDS)}")
+    for method in args.methods or ():
+        reward_class(method)  # a package.module:Class method imports, or says why not
     table = run_benchmarks(
         args.methods or list(REWARDS),
         updates=args.updates,

@@ -23,7 +23,7 @@ from noisy_agents.checks import fits_type, is_integer, is_number, type_name
 from noisy_agents.envs import VECTORIZATION_MODES, resolved_env_options
 from noisy_agents.errors import UserError
 from noisy_agents.nn import DEVICES, PRECISIONS
-from noisy_agents.rewards import REWARDS, reward_class
+from noisy_agents.rewards import reward_class, saved_reward_options
 from noisy_agents.tracking import TRACKERS
 
 #: The largest seed every RNG takes (numpy's and ALE's are 32-bit).
@@ -89,7 +89,11 @@ class TrainConfig:
         "Atari game as the paper writes it (MsPacman), Billiard, Doom/<Scenario> "
         "(Doom/DefendTheCenter), or a hearing Gymnasium id (module:EnvId imports its module)",
     )
-    method: str = knob("aep", "intrinsic reward (noisy_agents.rewards.REWARDS), or ppo")
+    method: str = knob(
+        "aep",
+        "intrinsic reward (noisy_agents.rewards.REWARDS), ppo, or your own IntrinsicReward as "
+        "package.module:Class (its module imported from here or PYTHONPATH)",
+    )
     steps: int = knob(30_720, "agent steps over all envs (each is 4 emulator frames)")
     num_envs: int = knob(8, "parallel envs")
     seed: int = knob(0, "seed of every RNG and of the env seeds")
@@ -283,10 +287,10 @@ class TrainConfig:
     def from_saved(cls, values: dict[str, Any]) -> TrainConfig:
         """A config a run saved (its config.json, a checkpoint's): :meth:`from_dict`, with the
         reward options of an older version of the method mapped to the current ones
-        (``IntrinsicReward.saved_options``)."""
+        (:func:`~noisy_agents.rewards.saved_reward_options`)."""
         method, options = values.get("method"), values.get("reward_options")
-        if method in REWARDS and isinstance(options, dict):
-            values = {**values, "reward_options": REWARDS[method].saved_options(options)}
+        if isinstance(method, str) and isinstance(options, dict):
+            values = {**values, "reward_options": saved_reward_options(method, options)}
         return cls.from_dict(values)
 
 

@@ -4,15 +4,15 @@ Billiard world, or any registered Gymnasium env whose observation holds an image
 Every environment observes ``{"image": uint8 (4, 84, 84), "sound": float32 (n_samples,)}``, where
 ``sound`` is all the audio the last agent step produced, in [-1, 1]; the vector env stacks them
 along a leading ``num_envs`` axis. ``envs.metadata["sound_sample_rate"]`` gives the audio rate.
-All of them reach that observation through :func:`noisy_agents.envs.hearing.hearing`.
+All of them reach that observation through :func:`noisy_agents.envs.hearing.hearing`. Each kind
+of env is an :class:`~noisy_agents.envs.families.EnvFamily`; :func:`register_env_family` adds one
+of one's own.
 """
 
 from __future__ import annotations
 
 import difflib
-import inspect
 import os
-import re
 from collections.abc import Callable
 from typing import Any
 
@@ -22,8 +22,18 @@ from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv, Vecto
 
 from noisy_agents.checks import fits_type, type_name
 from noisy_agents.envs.counters import EpisodeCounters
-from noisy_agents.envs.doom import DOOM_SCENARIOS, make_doom_env, resolve_scenario
-from noisy_agents.envs.hearing import hearing
+from noisy_agents.envs.doom import DOOM_SCENARIOS
+from noisy_agents.envs.families import (
+    BILLIARD,
+    DISPLAY_OPTIONS,
+    ENV_FAMILIES,
+    HEARING_OPTIONS,
+    EnvFamily,
+    canonical,
+    keyword_defaults,
+    register_env_family,
+    unversioned,
+)
 from noisy_agents.envs.replay import ReplayableEpisodes
 from noisy_agents.envs.sharded import ShardedVectorEnv
 from noisy_agents.errors import UserError
@@ -56,69 +66,38 @@ PAPER_GAMES: tuple[str, ...] = (
     "Pitfall",
     "Gravitar",
 )
-BILLIARD = "Billiard"
 VECTORIZATION_MODES = ("sync", "async", "shards")
 #: ``make``'s default: no processes. Training defaults to ``"shards"`` (see ``envs/sharded.py``).
 DEFAULT_VECTORIZATION = "sync"
 
 
-def _canonical(name: str) -> str:
-    return re.sub(r"[^a-z0-9]", "", name.lower())
-
-
-def _atari_rom_ids() -> dict[str, str]:
-    """Canonical name -> ale-py ROM id, e.g. ``"mspacman" -> "ms_pacman"``."""
-    from ale_py import roms
-
-    return {_canonical(rom_id): rom_id for rom_id in roms.get_all_rom_ids()}
-
-
-def _display_name(rom_id: str) -> str:
-    return "".join(part.capitalize() for part in rom_id.split("_"))
-
-
 def resolve_env_name(name: str) -> tuple[str, str]:
     """Map a user's name to ``(kind, name)``: ``("atari", rom_id)``, ``("doom", scenario)``,
-    ``("billiard", "Billiard")`` or ``("gymnasium", env_id)``.
+    ``("billiard", "Billiard")``, ``("gymnasium", env_id)``, or a registered family's kind and
+    its own name.
 
     Accepts the paper's spelling (``MsPacman``), ale-py ROM ids (``ms_pacman``), ALE's Gymnasium
     ids (``ALE/MsPacman-v5``), ``Doom/<Scenario>`` (:data:`DOOM_SCENARIOS`), and any other
     registered Gymnasium id, also as ``module:EnvId`` (the module is imported to register it).
     The package's own Gymnasium ids (``noisy_agents/Frostbite-v0``,
     :mod:`~noisy_agents.envs.registration`) name the env they make. Raises :class:`UserError`
-    with close matches for an unknown name.
+    with close matches for an unknown name. The families of :data:`ENV_FAMILIES` are asked in
+    order; the first that claims the name gives ``kind``, its :attr:`~EnvFamily.kind`.
     """
     # A package id names its env: made as a foreign Gymnasium env, it would be wrapped twice.
     name = _registration.registered_names().get(name.strip(), name)
-    stripped = re.sub(r"^ALE/|-v\d+$", "", name.strip())
-    if _canonical(stripped) == _canonical(BILLIARD):
-        return "billiard", BILLIARD
-    scenario = resolve_scenario(name)
-    if scenario is not None:
-        return "doom", scenario
-    rom_ids = _atari_rom_ids()
-    rom_id = rom_ids.get(_canonical(stripped))
-    if rom_id is not None:
-        return "atari", rom_id
-    if _is_gymnasium_id(name.strip()):
-        return "gymnasium", name.strip()
-    known = (
-        [BILLIARD]
-        + [f"Doom/{s}" for s in DOOM_SCENARIOS]
-        + [_display_name(r) for r in rom_ids.values()]
-    )
-    by_canonical = {_canonical(k): k for k in known}
-    close = difflib.get_close_matches(_canonical(stripped), list(by_canonical), n=3, cutoff=0.6)
+    for family in ENV_FAMILIES.values():
+        resolved = family.resolve(name)
+        if resolved is not None:
+            return family.kind, resolved
+    names = [known for family in ENV_FAMILIES.values() for known in family.names()]
+    by_canonical = {canonical(known): known for known in names}
+    wanted = canonical(unversioned(name))
+    close = difflib.get_close_matches(wanted, list(by_canonical), n=3, cutoff=0.6)
     suggestion = ", ".join(by_canonical[c] for c in close) or ", ".join(
         PAPER_GAMES[:5] + (BILLIARD,)
     )
     raise UserError(f"unknown environment '{name}'; did you mean {suggestion}?")
-
-
-def _is_gymnasium_id(name: str) -> bool:
-    if ":" in name:
-        return True  # gym.make imports the module, which registers the id
-    return name in gym.registry
 
 
 def make_single_env(name: str, **options: Any) -> gym.Env:
@@ -127,25 +106,15 @@ def make_single_env(name: str, **options: Any) -> gym.Env:
     can replay its recent history (:class:`~noisy_agents.envs.replay.ReplayableEpisodes`, for
     an exact resume).
 
-    ``options`` go to :func:`noisy_agents.envs.atari.make_atari_env`,
-    :func:`noisy_agents.envs.doom.make_doom_env` or the Billiard world. For a Gymnasium id,
-    ``image_key``, ``sound_key``, ``sample_rate``, ``image_size`` and ``frame_stack`` go to
-    :func:`~noisy_agents.envs.hearing.hearing` and the rest to ``gym.make``.
+    ``options`` go to the family's :attr:`~EnvFamily.build`:
+    :func:`noisy_agents.envs.atari.make_atari_env`, :func:`noisy_agents.envs.doom.make_doom_env`
+    or the Billiard world. For a Gymnasium id, ``image_key``, ``sound_key``, ``sample_rate``,
+    ``image_size`` and ``frame_stack`` go to :func:`~noisy_agents.envs.hearing.hearing` and the
+    rest to ``gym.make``.
     """
     kind, resolved = resolve_env_name(name)
     try:
-        if kind == "atari":
-            from noisy_agents.envs.atari import make_atari_env
-
-            env = make_atari_env(resolved, **options)
-        elif kind == "doom":
-            env = make_doom_env(resolved, **options)
-        elif kind == "billiard":
-            from noisy_agents.envs.physics import BilliardEnv
-
-            env = hearing(BilliardEnv(**options))
-        else:
-            env = _make_gymnasium_env(resolved, options)
+        env = ENV_FAMILIES[kind].build(resolved, **options)
     except TypeError as exc:
         raise UserError(f"bad option for environment '{name}': {exc}") from exc
     counted = env.metadata.get("episode_counters", ())
@@ -157,38 +126,15 @@ def make_single_env(name: str, **options: Any) -> gym.Env:
     return env
 
 
-HEARING_OPTIONS = ("image_key", "sound_key", "sample_rate", "image_size", "frame_stack")
-#: Options that change how a run is watched, not what it trains on.
-DISPLAY_OPTIONS = ("render_mode", "render_size")
-
-
 def resolved_env_options(name: str, options: dict[str, Any]) -> dict[str, Any]:
     """``options`` with every default of ``name``'s env filled in (display options aside);
     a :class:`UserError` for an option whose value is not of its default's type.
 
-    For a Gymnasium id: the hearing options and the registration's keyword arguments.
+    The defaults are the family's (:meth:`EnvFamily.defaults`); for a Gymnasium id, the hearing
+    options and the registration's keyword arguments.
     """
     kind, resolved = resolve_env_name(name)
-    if kind == "gymnasium":
-        defaults = {
-            key: parameter.default
-            for key, parameter in inspect.signature(hearing).parameters.items()
-            if key in HEARING_OPTIONS
-        }
-        if ":" not in resolved:
-            defaults |= dict(gym.spec(resolved).kwargs)
-    else:
-        if kind == "atari":
-            from noisy_agents.envs.atari import make_atari_env as factory
-        elif kind == "doom":
-            factory = make_doom_env
-        else:
-            from noisy_agents.envs.physics import BilliardEnv as factory
-        defaults = {
-            key: parameter.default
-            for key, parameter in inspect.signature(factory).parameters.items()
-            if parameter.default is not inspect.Parameter.empty and key not in DISPLAY_OPTIONS
-        }
+    defaults = ENV_FAMILIES[kind].defaults(resolved)
     for key, value in options.items():
         default = defaults.get(key)
         if default is not None and not fits_type(value, default):
@@ -197,16 +143,6 @@ def resolved_env_options(name: str, options: dict[str, Any]) -> dict[str, Any]:
                 f"{default!r}), got {value!r}"
             )
     return {**defaults, **options}
-
-
-def _make_gymnasium_env(env_id: str, options: dict[str, Any]) -> gym.Env:
-    hearing_options = {k: v for k, v in options.items() if k in HEARING_OPTIONS}
-    make_options = {k: v for k, v in options.items() if k not in HEARING_OPTIONS}
-    try:
-        env = gym.make(env_id, **make_options)
-    except (gym.error.Error, ModuleNotFoundError) as exc:
-        raise UserError(f"cannot make Gymnasium env '{env_id}': {exc}") from exc
-    return hearing(env, **hearing_options)
 
 
 def make(
@@ -222,8 +158,9 @@ def make(
 
     Args:
         name: an Atari game as the paper writes it (``Frostbite``), an ale-py ROM id, ALE's
-            Gymnasium id (``ALE/Frostbite-v5``), ``Doom/<Scenario>``, ``Billiard``, or a
-            registered Gymnasium id that hears (see :mod:`noisy_agents.envs.hearing`).
+            Gymnasium id (``ALE/Frostbite-v5``), ``Doom/<Scenario>``, ``Billiard``, a
+            registered Gymnasium id that hears (see :mod:`noisy_agents.envs.hearing`), or a name
+            of a family registered with :func:`register_env_family`.
         num_envs: number of parallel environments.
         seed: the run's seed; environment ``i`` gets ``env_seeds(seed, num_envs)[i]`` on the first
             reset.
@@ -280,5 +217,24 @@ def available_cores() -> int:
     return os.cpu_count() or 1
 
 
-# Last: registering reads the names above.
+__all__ = [
+    "BILLIARD",
+    "DISPLAY_OPTIONS",
+    "DOOM_SCENARIOS",
+    "ENV_FAMILIES",
+    "HEARING_OPTIONS",
+    "PAPER_GAMES",
+    "VECTORIZATION_MODES",
+    "EnvFamily",
+    "available_cores",
+    "env_seeds",
+    "keyword_defaults",
+    "make",
+    "make_single_env",
+    "register_env_family",
+    "resolve_env_name",
+    "resolved_env_options",
+]
+
+# Last: registering makes the ids with make_single_env.
 from noisy_agents.envs import registration as _registration  # noqa: E402

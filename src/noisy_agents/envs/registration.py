@@ -3,12 +3,14 @@
 Ids (all in the ``noisy_agents`` namespace, version 0):
 
 - ``noisy_agents/Billiard-v0``: the Billiard world;
-- ``noisy_agents/<Game>-v0`` for every Atari game ale-py ships, the game as
-  :func:`~noisy_agents.envs.resolve_env_name` spells it for display (``Frostbite``,
-  ``MsPacman``, ``PrivateEye``, ...);
+- ``noisy_agents/<Game>-v0`` for every Atari game ale-py ships, the game as the paper spells
+  it (:func:`~noisy_agents.envs.families.display_name`: ``Frostbite``, ``MsPacman``,
+  ``PrivateEye``, ...);
 - ``noisy_agents/Doom-<Scenario>-v0`` for every ViZDoom scenario of
   :data:`~noisy_agents.envs.doom.DOOM_SCENARIOS` (``Doom-Basic-v0``, ``Doom-DefendTheCenter-v0``,
-  ...). vizdoom is imported only when such an env is made.
+  ...). vizdoom is imported only when such an env is made;
+- ``noisy_agents/<Name>-v0`` for every name of a family registered with
+  :func:`~noisy_agents.envs.families.register_env_family` (``/`` in a name becomes ``-``).
 
 Each id makes what :func:`~noisy_agents.envs.make_single_env` makes for that name, and keyword
 arguments of ``gymnasium.make`` are its options: ``gymnasium.make("noisy_agents/Frostbite-v0",
@@ -24,7 +26,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from noisy_agents.envs.doom import DOOM_SCENARIOS
+from noisy_agents.envs.families import ENV_FAMILIES
 
 NAMESPACE = "noisy_agents"
 VERSION = 0
@@ -39,13 +41,10 @@ def make_registered(env_name: str, **options: Any) -> gym.Env:
 
 
 def registered_names() -> dict[str, str]:
-    """Every registered Gymnasium id, mapped to the name :func:`make_single_env` takes for it."""
-    from noisy_agents.envs import BILLIARD, _atari_rom_ids, _display_name
-
-    names = {BILLIARD: BILLIARD}
-    names |= {_display_name(rom_id): rom_id for rom_id in _atari_rom_ids().values()}
-    names |= {f"Doom-{scenario}": f"Doom/{scenario}" for scenario in DOOM_SCENARIOS}
-    return {f"{NAMESPACE}/{short}-v{VERSION}": name for short, name in names.items()}
+    """Every registered Gymnasium id, mapped to the name :func:`make_single_env` takes for it:
+    each name of every family (:attr:`~noisy_agents.envs.families.EnvFamily.names`)."""
+    names = [name for family in ENV_FAMILIES.values() for name in family.names()]
+    return {f"{NAMESPACE}/{name.replace('/', '-')}-v{VERSION}": name for name in names}
 
 
 def register_envs() -> list[str]:

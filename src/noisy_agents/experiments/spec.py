@@ -6,7 +6,7 @@ Format (version 1)::
     name: paper-hard
     description: one line
     envs: [Venture, Solaris]
-    methods: [aep, ppo]
+    methods: [aep, ppo]       # or your own reward as package.module:Class
     seeds: [0, 1, 2]          # or num_seeds: 3 (seeds 0..N-1)
     metric: max               # what reports rank runs by: mean (default) or max
     train: {steps: 4000000, num_envs: 32, extrinsic: true}   # any TrainConfig key
@@ -76,7 +76,8 @@ SWEEP_FILE = "sweep.json"
 class RunSpec:
     """One run of a sweep: its place under the sweep's directory and its config (no run_dir)."""
 
-    name: str  #: relative run directory, ``<env>/<method>/seed<k>``
+    #: relative run directory, ``<env>/<method>/seed<k>`` (each as :func:`directory_name` writes it)
+    name: str
     config: TrainConfig
 
 
@@ -230,13 +231,13 @@ def parse_sweep(document: Any, source: str, default_name: str) -> Sweep:
     if metric not in METRICS:
         raise fail("metric", f"must be one of {', '.join(METRICS)}, got {metric!r}")
 
-    envs = _names(document, "envs", fail, directory=env_directory)
+    envs = _names(document, "envs", fail, directory=directory_name)
     for env in envs:
         try:
             resolve_env_name(env)
         except UserError as exc:
             raise fail("envs", str(exc)) from None
-    methods = _names(document, "methods", fail)
+    methods = _names(document, "methods", fail, directory=directory_name)
     for method in methods:
         try:
             reward_class(method)
@@ -279,7 +280,8 @@ def parse_sweep(document: Any, source: str, default_name: str) -> Sweep:
                     raise fail(key, str(exc)) from None
                 except TypeError as exc:  # a value of the wrong type that validate() trips on
                     raise fail(key, f"bad value ({exc})") from None
-                runs.append(RunSpec(f"{env_directory(env)}/{method}/seed{seed}", config))
+                path = f"{directory_name(env)}/{directory_name(method)}/seed{seed}"
+                runs.append(RunSpec(path, config))
     name = document.get("name", default_name)
     check_path_name(str(name), lambda message: fail("name", message))
     reuse = _names(document, "reuse", fail) if "reuse" in document else []
@@ -306,13 +308,15 @@ def check_envs(sweep: Sweep) -> None:
             raise UserError(f"{sweep.source}: env_options of {env}: {exc}") from None
 
 
-def env_directory(env: str) -> str:
-    """A sweep's directory for ``env``: ``Doom/DefendTheCenter`` -> ``Doom-DefendTheCenter``,
-    ``my_pkg:Beep-v0`` -> ``my_pkg-Beep-v0`` (names with ``/`` or ``:`` are real env names).
-    A name with ``..``, a backslash or a leading ``/`` keeps them, so that the check refuses it."""
-    if ".." in env or "\\" in env or env.startswith("/"):
-        return env
-    return env.replace("/", "-").replace(":", "-")
+def directory_name(name: str) -> str:
+    """The directory of an env or a method in a sweep (and in ``train``'s default run
+    directory): ``Doom/DefendTheCenter`` -> ``Doom-DefendTheCenter``, ``my_pkg:Beep-v0`` ->
+    ``my_pkg-Beep-v0``, ``my_pkg.rewards:Loudness`` -> ``my_pkg.rewards-Loudness`` (names with
+    ``/`` or ``:`` are real names). A name with ``..``, a backslash or a leading ``/`` keeps them,
+    so that :func:`check_path_name` refuses it."""
+    if ".." in name or "\\" in name or name.startswith("/"):
+        return name
+    return name.replace("/", "-").replace(":", "-")
 
 
 def _names(

@@ -9,6 +9,10 @@ On a cluster, a run whose worker or node dies is started again by Ray on a node 
 most :data:`MAX_ATTEMPTS` times) and resumes from its checkpoint; ``attempts.jsonl`` in the run
 directory says where each attempt ran and which ended without finishing. A run that fails for
 its own reasons (a NaN, a bad option) is reported and never retried.
+
+A method named ``package.module:Class`` (a user's own reward) is imported on the workers from
+the directory the driver imported it from (:func:`~noisy_agents.rewards.reward_import_root`),
+which on a cluster must be a path every node sees, as the sweep's directory is.
 """
 
 from __future__ import annotations
@@ -20,9 +24,11 @@ import math
 import os
 import re
 import socket
+import sys
 import time
 import traceback
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,6 +37,7 @@ import ray
 from noisy_agents.config import TrainConfig
 from noisy_agents.errors import UserError, stop_on_sigterm
 from noisy_agents.experiments.spec import RunSpec, Sweep, reusable_run
+from noisy_agents.rewards import reward_import_root
 from noisy_agents.runs import RunDirectory, continue_run
 
 ERROR_FILE = "error.txt"
@@ -128,6 +135,16 @@ def train_run(name: str, config: TrainConfig, run_dir: Path) -> RunResult:
             message = f"{type(exc).__name__}: {exc} (traceback in {run_dir / ERROR_FILE})"
         steps = trainer.global_step if trainer is not None else 0
         return RunResult(name, "failed", steps, time.perf_counter() - start, message)
+
+
+def train_run_on_worker(
+    name: str, config: TrainConfig, run_dir: Path, import_path: Sequence[str]
+) -> RunResult:
+    """:func:`train_run` in a Ray worker, with ``import_path`` added to the end of ``sys.path``:
+    the directories the driver imported the sweep's own reward modules from (a worker starts
+    with its node's import path, which may lack them)."""
+    sys.path.extend(directory for directory in import_path if directory not in sys.path)
+    return train_run(name, config, run_dir)
 
 
 def _attempts(run_dir: Path) -> list[dict]:
@@ -257,8 +274,20 @@ def run_sweep(
                 max_retries=MAX_ATTEMPTS - 1,
                 retry_exceptions=False,
             )
-            task = remote(train_run)
-            _drive(task, todo, out_dir, limit, cpus_per_run, results, start, progress_every)
+            task = remote(train_run_on_worker)
+            roots = {reward_import_root(spec.config.method) for spec in todo}
+            import_path = sorted(root for root in roots if root is not None)
+            _drive(
+                task,
+                todo,
+                out_dir,
+                import_path,
+                limit,
+                cpus_per_run,
+                results,
+                start,
+                progress_every,
+            )
     finally:
         if started_ray:
             ray.shutdown()
@@ -330,6 +359,7 @@ def _drive(
     task: ray.remote_function.RemoteFunction,
     todo: list[RunSpec],
     out_dir: Path,
+    import_path: list[str],
     limit: int,
     cpus_per_run: int,
     results: dict[str, RunResult],
@@ -344,7 +374,7 @@ def _drive(
         while queue and len(in_flight) < limit:
             spec = queue.pop(0)
             config = dataclasses.replace(spec.config, torch_threads=cpus_per_run)
-            in_flight[task.remote(spec.name, config, out_dir / spec.name)] = spec
+            in_flight[task.remote(spec.name, config, out_dir / spec.name, import_path)] = spec
         ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=progress_every)
         for ref in ready:
             spec = in_flight.pop(ref)

@@ -17,7 +17,9 @@ from noisy_agents.rewards.registry import (
     make_reward,
     register,
     reward_class,
+    reward_import_root,
     reward_options,
+    saved_reward_options,
 )
 
 __all__ = [
@@ -31,5 +33,7 @@ __all__ = [
     "random_transitions",
     "register",
     "reward_class",
+    "reward_import_root",
     "reward_options",
+    "saved_reward_options",
 ]
