@@ -27,7 +27,7 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from noisy_agents.agent.networks import ActorCritic
-from noisy_agents.agent.ppo import PPOSettings, ppo_update
+from noisy_agents.agent.ppo import PPOBatch, PPOSettings, ppo_update
 from noisy_agents.nn import FloatFrames, conv_input
 
 BATCH, MINIBATCH, ACTIONS = 1024, 256, 18
@@ -103,12 +103,14 @@ def main() -> None:
             model,
             optimizer if model is policy else mixed_optimizer,
             settings,
-            batch_frames if model is policy else batch_frames.to(torch.bfloat16),
-            actions,
-            old_log_probs,
-            advantages,
-            returns,
-            values,
+            PPOBatch(
+                batch_frames if model is policy else batch_frames.to(torch.bfloat16),
+                actions,
+                old_log_probs,
+                advantages,
+                returns,
+                values,
+            ),
             generator,
         )
 

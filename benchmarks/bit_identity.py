@@ -2,6 +2,7 @@
 
     python benchmarks/bit_identity.py save /tmp/before      # on the old code
     python benchmarks/bit_identity.py compare /tmp/before   # new code: exit 1 on a difference
+    python benchmarks/bit_identity.py compare /tmp/before --cases frostbite-rnd   # some only
 
 Each case is a `noisy-agents train` run (AEP and RND on Frostbite, AEP on Billiard, See-Hear-
 Explore and AEP's three ablations on Frostbite) with one torch thread and sync envs, long enough
@@ -126,9 +127,9 @@ def csv_differences(before: Path, after: Path) -> list[str]:
     ]
 
 
-def compare(reference: Path, out: Path) -> list[str]:
+def compare(reference: Path, out: Path, cases: list[str]) -> list[str]:
     differences = []
-    for name in CASES:
+    for name in cases:
         for run in (name, f"{name}-resumed"):
             old, new = reference / run, out / run
             differences += [
@@ -147,6 +148,9 @@ def main() -> None:
     parser.add_argument("action", choices=("save", "compare"))
     parser.add_argument("reference", type=Path, help="where the old code's runs are (or go)")
     parser.add_argument("--out", type=Path, help="compare: where the new runs go")
+    parser.add_argument(
+        "--cases", nargs="+", choices=list(CASES), default=list(CASES), help="default: all"
+    )
     args = parser.parse_args()
     out = (
         args.reference
@@ -154,15 +158,15 @@ def main() -> None:
         else (args.out or args.reference.with_name(args.reference.name + "-after"))
     )
     out.mkdir(parents=True, exist_ok=True)
-    for name in CASES:
+    for name in args.cases:
         train(name, out)
     if args.action == "save":
-        print(f"saved {len(CASES)} cases (and their resumes) in {out}")
+        print(f"saved {len(args.cases)} cases (and their resumes) in {out}")
         return
-    differences = compare(args.reference, out)
+    differences = compare(args.reference, out, args.cases)
     for line in differences:
         print(line)
-    print(f"{len(CASES)} cases and their resumes: {len(differences)} difference(s)")
+    print(f"{len(args.cases)} cases and their resumes: {len(differences)} difference(s)")
     sys.exit(1 if differences else 0)
 
 

@@ -11,7 +11,8 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from rollouts import TINY_AEP, StatelessReward, TinyHearingEnv, tiny_config, train
 from test_aep import SPEC, synthetic_batch
 
-from noisy_agents.agent.trainer import Trainer, value_streams
+from noisy_agents.agent.setup import value_streams
+from noisy_agents.agent.trainer import Trainer
 from noisy_agents.config import TrainConfig
 from noisy_agents.envs import env_seeds
 from noisy_agents.rewards import REWARDS, Transitions, make_reward, random_transitions, register

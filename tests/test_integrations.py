@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from rollouts import TINY_AEP, tiny_config, train
 from stable_baselines3 import A2C, PPO
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
@@ -16,8 +17,9 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 from noisy_agents.envs import make
 from noisy_agents.integrations.sb3 import HearingVecEnv, IntrinsicRewardCallback
 from noisy_agents.integrations.vector import IntrinsicRewardVectorWrapper
-from noisy_agents.rewards import REWARDS
+from noisy_agents.rewards import REWARDS, EnvSpec, make_reward
 from noisy_agents.rewards.aep import PREDICT
+from noisy_agents.rewards.pipeline import IntrinsicRewardPipeline
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -87,18 +89,20 @@ def test_sb3_a2c_with_rnd_adds_intrinsic_to_extrinsic_rewards():
 
 @pytest.mark.parametrize("sb3_seed", [None, 7])
 def test_sb3_episodes_after_a_warm_up_start_where_they_would_without_one(sb3_seed):
-    """SB3's first reset (seeded by ``PPO(seed=...)`` or not), a warm-up's random steps, then
-    restart(): the first images SB3's first reset gave, and the same images after the same
-    actions (the envs' generators too: no-op starts, sticky actions)."""
+    """SB3's first reset (seeded by ``PPO(seed=...)`` or not), the pipeline's warm-up (random
+    steps, then the envs reseeded as make() seeded them), then restart(): the first images SB3's
+    first reset gave, and the same images after the same actions (the envs' generators too:
+    no-op starts, sticky actions)."""
     fresh, warmed = (HearingVecEnv("Pong", num_envs=2, seed=0) for _ in range(2))
     for env in (fresh, warmed):
         if sb3_seed is not None:
             env.seed(sb3_seed)  # what SB3 does with its seed before its first reset
     first = fresh.reset()
     warmed.reset()
-    warm_up = np.random.default_rng(0)
-    for _ in range(40):
-        warmed.step(warm_up.integers(0, 6, 2))
+    rnd = make_reward("rnd", EnvSpec.of(warmed.envs), torch.device("cpu"), init_steps=40)
+    pipeline = IntrinsicRewardPipeline(rnd, 2, 0.99)
+    steps = pipeline.warm_up(warmed.envs, 20, np.random.default_rng(0), env_seed=warmed.env_seed)
+    assert steps == 40
     np.testing.assert_array_equal(warmed.restart(), first)
     for actions in np.random.default_rng(1).integers(0, 6, (30, 2)):
         np.testing.assert_array_equal(warmed.step(actions)[0], fresh.step(actions)[0])

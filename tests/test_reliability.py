@@ -718,7 +718,7 @@ def test_a_web_report_stopped_part_way_leaves_the_old_site_and_a_whole_one_drops
 def test_no_progress_prints_a_plain_line_every_interval(tmp_path, capsys, monkeypatch):
     """--no-progress draws no bar, yet says how training goes (a line a minute; every update
     here, with the interval set to zero)."""
-    monkeypatch.setattr("noisy_agents.agent.trainer.PROGRESS_LINE_SECONDS", 0.0)
+    monkeypatch.setattr("noisy_agents.agent.sinks.PROGRESS_LINE_SECONDS", 0.0)
     argv = ["train", *SMALL, "--method", "ppo", "--steps", "192", "--torch-threads", "1"]
     assert main([*argv, "--run-dir", str(tmp_path / "run")]) == 0
     lines = [line for line in capsys.readouterr().err.splitlines() if line.startswith("update ")]

@@ -18,7 +18,7 @@ from rollouts import TINY_AEP, StatelessReward, tiny_config, train
 
 import noisy_agents
 from noisy_agents.agent.networks import ActorCritic
-from noisy_agents.agent.ppo import PPOSettings, gae, ppo_update
+from noisy_agents.agent.ppo import PPOBatch, PPOSettings, gae, ppo_update
 from noisy_agents.agent.trainer import Trainer
 from noisy_agents.cli import main
 from noisy_agents.config import TrainConfig
@@ -86,12 +86,14 @@ def test_ppo_learns_a_contextual_bandit():
             policy,
             optimizer,
             settings,
-            FloatFrames(images),
-            actions,
-            log_probs,
-            rewards - values["ext"],
-            returns,
-            {"ext": values["ext"]},
+            PPOBatch(
+                FloatFrames(images),
+                actions,
+                log_probs,
+                rewards - values["ext"],
+                returns,
+                {"ext": values["ext"]},
+            ),
             generator,
         )
     assert np.mean(mean_rewards[:2]) < 0.75
@@ -170,12 +172,14 @@ def _update_both_ways(images, returns_offset: float = 0.0):
         policy,
         torch.optim.Adam(policy.parameters(), lr=2.5e-4, eps=1e-5, fused=True),
         settings,
-        FloatFrames(images),
-        actions,
-        old_log_probs,
-        advantages,
-        returns,
-        old_values,
+        PPOBatch(
+            FloatFrames(images),
+            actions,
+            old_log_probs,
+            advantages,
+            returns,
+            old_values,
+        ),
         torch.Generator().manual_seed(1),
     )
     reference_returns = {head: r * (1.0 + returns_offset) for head, r in returns.items()}
@@ -271,14 +275,16 @@ def test_a_bfloat16_policy_computes_its_torso_in_bfloat16_and_learns_as_float32_
             frames = frames.to(torch.bfloat16)
         ppo_update(
             policy,
-            torch.optim.SGD(policy.parameters(), lr=0.01),  # steps along the gradients
+            torch.optim.SGD(policy.parameters(), lr=0.01),  # steps along the gradients,
             settings,
-            frames,
-            actions,
-            single_log_probs,
-            advantages,
-            returns,
-            single_values,
+            PPOBatch(
+                frames,
+                actions,
+                single_log_probs,
+                advantages,
+                returns,
+                single_values,
+            ),
             torch.Generator().manual_seed(1),
         )
     for start, p, q in zip(initial, single.parameters(), mixed.parameters(), strict=True):

@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from noisy_agents.agent.networks import ActorCritic
-from noisy_agents.agent.trainer import make_policy
+from noisy_agents.agent.setup import make_policy
 from noisy_agents.envs import make_single_env
 from noisy_agents.errors import UserError
 from noisy_agents.rewards import reward_class

@@ -1,4 +1,5 @@
-"""What a checkpoint holds besides the models: every RNG, and where the envs stand.
+"""What a checkpoint holds besides the models (every RNG, where the envs stand), and the checks
+that it belongs to the run resuming from it.
 
 A resume is exact when the RNGs continue where they were and the envs replay their recent
 history (``envs/replay.py``) to the observation they stood at; :func:`restore_envs` checks that
@@ -16,14 +17,40 @@ import numpy as np
 import torch
 from gymnasium.vector import VectorEnv
 
+from noisy_agents.config import TrainConfig
 from noisy_agents.envs import env_seeds
 from noisy_agents.envs.replay import is_record
+from noisy_agents.errors import UserError
 
 #: What a resume that cannot replay its envs still continues.
 RESUMED_EPISODES = (
     "resuming with fresh episodes ({reason}): the model, optimiser, reward module and RNGs "
     "continue exactly, the episodes do not"
 )
+
+
+def check_same_config(config: TrainConfig, state: dict[str, Any]) -> None:
+    """Refuse a checkpoint made with another config than the resuming run's."""
+    try:
+        changed = config.differences(TrainConfig.from_saved(state["config"]))
+    except (UserError, TypeError):
+        changed = ["(unreadable)"]
+    if changed:
+        raise UserError(
+            f"the checkpoint was made with another config (differs in: {', '.join(changed)}); "
+            "resume with the run's own config.json"
+        )
+
+
+def load_models(state: dict[str, Any], **models: Any) -> None:
+    """Load each of ``models`` (``policy=``, ``optimizer=``, ``rewards=``: anything with a
+    ``load_state_dict``) from ``state[name]``; a checkpoint that does not fit them is one
+    error."""
+    try:
+        for name, model in models.items():
+            model.load_state_dict(state[name])
+    except (RuntimeError, KeyError, ValueError) as exc:
+        raise UserError(f"the checkpoint does not fit this run's models ({exc})") from None
 
 
 def seed_everything(seed: int) -> None:

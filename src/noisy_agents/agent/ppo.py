@@ -48,6 +48,48 @@ def gae(
     return advantages, advantages + values
 
 
+def stream_advantages(
+    streams: tuple[ValueStream, ...],
+    rewards: dict[str, torch.Tensor],
+    values: dict[str, torch.Tensor],
+    next_values: dict[str, torch.Tensor],
+    dones: torch.Tensor,
+    gae_lambda: float,
+) -> tuple[torch.Tensor, dict[str, torch.Tensor], dict[str, float]]:
+    """GAE of each value stream of a ``(T, E)`` rollout (its ``rewards``, ``values`` and the
+    ``next_values`` after it, by head): the advantages weighted by each stream's coefficient
+    and summed, the returns of each head, and each head's explained variance."""
+    advantages = torch.zeros_like(dones, dtype=torch.float32)
+    returns = {}
+    fit = {}
+    for stream in streams:
+        adv, ret = gae(
+            rewards[stream.head],
+            values[stream.head],
+            next_values[stream.head],
+            dones,
+            stream.gamma,
+            gae_lambda,
+            stream.episodic,
+        )
+        advantages += stream.advantage_coef * adv
+        returns[stream.head] = ret
+        fit[f"explained_variance_{stream.head}"] = explained_variance(values[stream.head], ret)
+    return advantages, returns, fit
+
+
+@dataclass(frozen=True)
+class PPOBatch:
+    """One flattened rollout as :func:`ppo_update` trains on it, on the policy's device."""
+
+    frames: FloatFrames  #: the observations, converted once (shared with the reward module)
+    actions: torch.Tensor  #: int64 ``(N,)``
+    old_log_probs: torch.Tensor  #: ``(N,)``, the acting policy's
+    advantages: torch.Tensor  #: ``(N,)``, summed over the value streams
+    returns: dict[str, torch.Tensor]  #: ``(N,)`` per value head
+    old_values: dict[str, torch.Tensor]  #: ``(N,)`` per value head, the acting policy's
+
+
 @dataclass(frozen=True)
 class PPOSettings:
     """PPO's update settings (CleanRL's names), passed as one value to :func:`ppo_update`."""
@@ -64,21 +106,16 @@ def ppo_update(
     policy: ActorCritic,
     optimizer: torch.optim.Optimizer,
     settings: PPOSettings,
-    frames: FloatFrames,
-    actions: torch.Tensor,
-    old_log_probs: torch.Tensor,
-    advantages: torch.Tensor,
-    returns: dict[str, torch.Tensor],
-    old_values: dict[str, torch.Tensor],
+    batch: PPOBatch,
     generator: torch.Generator,
 ) -> dict[str, float]:
     """Clipped-surrogate PPO epochs over one flattened batch; returns the last epoch's losses.
 
-    ``generator`` (a CPU one) shuffles the minibatches.
-
-    Values are clipped as in CleanRL; advantages are normalised per minibatch. ``frames`` are the
-    batch's observations, converted once (the trainer shares them with the reward module).
+    ``generator`` (a CPU one) shuffles the minibatches. Values are clipped as in CleanRL;
+    advantages are normalised per minibatch.
     """
+    frames, actions, advantages = batch.frames, batch.actions, batch.advantages
+    old_log_probs, returns, old_values = batch.old_log_probs, batch.returns, batch.old_values
     batch_size = actions.shape[0]
     minibatch_size = batch_size // settings.num_minibatches
     clip_fractions: list[float] = []

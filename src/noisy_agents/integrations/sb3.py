@@ -37,7 +37,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
 from typing_extensions import override
 
-from noisy_agents.envs import env_seeds, make
+from noisy_agents.envs import make
 from noisy_agents.rewards import EnvSpec, IntrinsicReward, Transitions, make_reward
 from noisy_agents.rewards.pipeline import (
     IntrinsicRewardPipeline,
@@ -69,7 +69,8 @@ class HearingVecEnv(VecEnv):
     ) -> None:
         self.envs = make(env, num_envs=num_envs, seed=seed, **options)
         self.clip_reward = clip_reward
-        self._seed = seed
+        #: The seed :func:`~noisy_agents.envs.make` built the envs with.
+        self.env_seed = seed
         #: The seeds of SB3's first reset (``None``: it reset without), for :meth:`restart`.
         self._first_seeds: list[int] | None = None
         self._reset_before = False
@@ -108,8 +109,8 @@ class HearingVecEnv(VecEnv):
         """Every env back where SB3's first :meth:`reset` put it (the seeded reset of
         :func:`~noisy_agents.envs.make`, then that reset's own seeds, if it had any); the first
         images. After a reward module's warm-up the scored episodes start here, where an arm
-        without a warm-up starts them, as in our trainer."""
-        self.envs.reset(seed=env_seeds(self._seed, self.num_envs))
+        without a warm-up starts them, as in our trainer (the warm-up has reset the envs with
+        :func:`~noisy_agents.envs.make`'s seeds)."""
         obs, _ = self.envs.reset(seed=self._first_seeds)
         self._recorder.start(obs)
         return obs["image"]
@@ -226,7 +227,9 @@ class IntrinsicRewardCallback(BaseCallback):
 
     def _on_training_start(self) -> None:
         rng = np.random.default_rng(self.seed)
-        if self.rewards.warm_up(self._hearing.envs, self.model.n_steps, rng):
+        if self.rewards.warm_up(
+            self._hearing.envs, self.model.n_steps, rng, env_seed=self._hearing.env_seed
+        ):
             # The scored episodes start afresh after the warm-up, as in our trainer.
             self.model._last_obs = self._hearing.restart()
             self.model._last_episode_starts = np.ones(self.training_env.num_envs, dtype=bool)

@@ -27,7 +27,9 @@ class IntrinsicRewardVectorWrapper(VectorWrapper):
     on the transitions since its last update. Warm-up, normalisation and its restart when the
     module's reward changes kind are our trainer's
     (:class:`~noisy_agents.rewards.pipeline.IntrinsicRewardPipeline`; the first :meth:`reset`
-    runs the warm-up, ``learn_every`` steps a rollout, before the caller's first step).
+    runs the warm-up, ``learn_every`` steps a rollout, before the caller's first step, then
+    resets the envs with the seeds ``make(env, num_envs, seed)`` gives them, as our trainer
+    does, so that the caller's episodes start where they would without a warm-up).
     ``info["intrinsic_reward"]`` holds the normalised rewards, and the returned reward is
     ``int_coef`` times them (``intrinsic_only``) or the clipped extrinsic reward plus that.
     ``info["intrinsic_metrics"]`` holds the module's losses on the steps it learned.
@@ -72,7 +74,8 @@ class IntrinsicRewardVectorWrapper(VectorWrapper):
 
     @override
     def reset(self, **kwargs: Any):
-        self.rewards.warm_up(self.env, self.learn_every, np.random.default_rng(self.seed))
+        rng = np.random.default_rng(self.seed)
+        self.rewards.warm_up(self.env, self.learn_every, rng, env_seed=self.seed)
         obs, info = self.env.reset(**kwargs)
         self._recorder.start(obs)
         self._started = True

@@ -25,6 +25,7 @@ import numpy as np
 import torch
 from gymnasium.vector import VectorEnv
 
+from noisy_agents.envs import env_seeds
 from noisy_agents.errors import UserError
 from noisy_agents.rewards.base import IntrinsicReward, Transitions
 from noisy_agents.rewards.normalization import IntrinsicRewardNormalizer
@@ -74,14 +75,23 @@ class IntrinsicRewardPipeline:
         #: The kind of reward the normaliser's statistics are of (the module's ``reward_stage``).
         self.reward_stage = module.reward_stage
 
-    def warm_up(self, envs: VectorEnv, rollout_steps: int, rng: np.random.Generator) -> int:
+    def warm_up(
+        self,
+        envs: VectorEnv,
+        rollout_steps: int,
+        rng: np.random.Generator,
+        env_seed: int | None = None,
+    ) -> int:
         """Feed the module random-action rollouts of ``rollout_steps`` steps per env
         (``compute`` then ``update``, as in training) for as long as its
         :attr:`~noisy_agents.rewards.base.IntrinsicReward.random_actions` asks for them; returns
         the agent steps this took (0 for a module that needs none).
 
-        The envs are left wherever the warm-up took them: callers reset them, so that the
-        scored episodes start afresh.
+        After a warm-up the envs are reset with the seeds
+        :func:`~noisy_agents.envs.make` gave them (``env_seeds(env_seed, num_envs)``), so that
+        the scored episodes start where an arm without a warm-up starts them; callers then
+        make their loop's own first reset. ``env_seed=None`` leaves the envs wherever the
+        warm-up took them.
         """
         steps = 0
         if not self.module.random_actions:
@@ -92,6 +102,8 @@ class IntrinsicRewardPipeline:
             self.module.compute(batch)
             self.module.update(batch)
             steps += len(batch)
+        if env_seed is not None:
+            envs.reset(seed=env_seeds(env_seed, envs.num_envs))
         return steps
 
     def rewards(self, batch: Transitions) -> tuple[torch.Tensor, torch.Tensor]:
