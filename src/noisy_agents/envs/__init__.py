@@ -5,8 +5,8 @@ Every environment observes ``{"image": uint8 (4, 84, 84), "sound": float32 (n_sa
 ``sound`` is all the audio the last agent step produced, in [-1, 1]; the vector env stacks them
 along a leading ``num_envs`` axis. ``envs.metadata["sound_sample_rate"]`` gives the audio rate.
 All of them reach that observation through :func:`noisy_agents.envs.hearing.hearing`. Each kind
-of env is an :class:`~noisy_agents.envs.families.EnvFamily`; :func:`register_env_family` adds one
-of one's own.
+of env is an :class:`~noisy_agents.envs.families.EnvFamily`; :func:`register_env_family` (from
+:mod:`~noisy_agents.envs.registration`) adds one of one's own.
 """
 
 from __future__ import annotations
@@ -31,7 +31,6 @@ from noisy_agents.envs.families import (
     EnvFamily,
     canonical,
     keyword_defaults,
-    register_env_family,
     unversioned,
 )
 from noisy_agents.envs.replay import ReplayableEpisodes
@@ -238,3 +237,4 @@ __all__ = [
 
 # Last: registering makes the ids with make_single_env.
 from noisy_agents.envs import registration as _registration  # noqa: E402
+from noisy_agents.envs.registration import register_env_family  # noqa: E402

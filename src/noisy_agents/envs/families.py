@@ -5,8 +5,9 @@ recognised, how one env of it is built and which options it takes.
 :func:`~noisy_agents.envs.resolve_env_name`, :func:`~noisy_agents.envs.make_single_env`,
 :func:`~noisy_agents.envs.resolved_env_options` and the Gymnasium ids
 (:mod:`~noisy_agents.envs.registration`) read :data:`ENV_FAMILIES` and nothing else, so a family
-of one's own, registered with :func:`register_env_family`, works everywhere a built-in one does:
-``envs.make``, ``--env``, sweep files, config.json and ``gymnasium.make``.
+of one's own, registered with
+:func:`~noisy_agents.envs.registration.register_env_family`, works everywhere a built-in one
+does: ``envs.make``, ``--env``, sweep files, config.json and ``gymnasium.make``.
 """
 
 from __future__ import annotations
@@ -34,7 +35,8 @@ DISPLAY_OPTIONS = ("render_mode", "render_size")
 
 @dataclass(frozen=True)
 class EnvFamily:
-    """One family of environments that hear, as :func:`register_env_family` takes it.
+    """One family of environments that hear, as
+    :func:`~noisy_agents.envs.registration.register_env_family` takes it.
 
     Families are asked in the order they were registered (the built-ins first: Billiard, Doom,
     Atari, then any Gymnasium id), and the first whose :attr:`resolve` claims a name makes it.
@@ -67,21 +69,6 @@ class EnvFamily:
 
 #: Every family by kind, in the order :func:`~noisy_agents.envs.resolve_env_name` asks them.
 ENV_FAMILIES: dict[str, EnvFamily] = {}
-
-
-def register_env_family(family: EnvFamily) -> EnvFamily:
-    """Make ``family``'s envs known to ``envs.make``, ``--env``, sweep files and
-    ``gymnasium.make`` (as ``noisy_agents/<name>-v0`` for each of its :attr:`~EnvFamily.names`);
-    returns it. It is asked after the families registered before it, so it cannot take over a
-    name another family makes. A kind registered twice raises ``ValueError`` (a programming
-    error, not a user's)."""
-    if family.kind in ENV_FAMILIES:
-        raise ValueError(f"env family '{family.kind}' is registered twice")
-    ENV_FAMILIES[family.kind] = family
-    from noisy_agents.envs.registration import register_envs  # it reads the families
-
-    register_envs()
-    return family
 
 
 def keyword_defaults(factory: Callable[..., Any]) -> dict[str, Any]:
@@ -192,8 +179,8 @@ def _gymnasium_defaults(env_id: str) -> dict[str, Any]:
     return defaults
 
 
-#: The package's own families, in the order they are asked; added directly, since
-#: register_env_family's Gymnasium ids are registered once the package has imported.
+#: The package's own families, in the order they are asked (their Gymnasium ids are registered
+#: by :mod:`~noisy_agents.envs.registration` once the package has imported).
 BUILT_IN_FAMILIES = (
     EnvFamily(
         "billiard", _resolve_billiard, _make_billiard, _billiard_defaults, lambda: (BILLIARD,)

@@ -10,7 +10,7 @@ Ids (all in the ``noisy_agents`` namespace, version 0):
   :data:`~noisy_agents.envs.doom.DOOM_SCENARIOS` (``Doom-Basic-v0``, ``Doom-DefendTheCenter-v0``,
   ...). vizdoom is imported only when such an env is made;
 - ``noisy_agents/<Name>-v0`` for every name of a family registered with
-  :func:`~noisy_agents.envs.families.register_env_family` (``/`` in a name becomes ``-``).
+  :func:`register_env_family` (``/`` in a name becomes ``-``).
 
 Each id makes what :func:`~noisy_agents.envs.make_single_env` makes for that name, and keyword
 arguments of ``gymnasium.make`` are its options: ``gymnasium.make("noisy_agents/Frostbite-v0",
@@ -26,7 +26,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from noisy_agents.envs.families import ENV_FAMILIES
+from noisy_agents.envs.families import ENV_FAMILIES, EnvFamily
 
 NAMESPACE = "noisy_agents"
 VERSION = 0
@@ -45,6 +45,19 @@ def registered_names() -> dict[str, str]:
     each name of every family (:attr:`~noisy_agents.envs.families.EnvFamily.names`)."""
     names = [name for family in ENV_FAMILIES.values() for name in family.names()]
     return {f"{NAMESPACE}/{name.replace('/', '-')}-v{VERSION}": name for name in names}
+
+
+def register_env_family(family: EnvFamily) -> EnvFamily:
+    """Make ``family``'s envs known to ``envs.make``, ``--env``, sweep files and
+    ``gymnasium.make`` (as ``noisy_agents/<name>-v0`` for each of its
+    :attr:`~noisy_agents.envs.families.EnvFamily.names`); returns it. It is asked after the
+    families registered before it, so it cannot take over a name another family makes. A kind
+    registered twice raises ``ValueError`` (a programming error, not a user's)."""
+    if family.kind in ENV_FAMILIES:
+        raise ValueError(f"env family '{family.kind}' is registered twice")
+    ENV_FAMILIES[family.kind] = family
+    register_envs()
+    return family
 
 
 def register_envs() -> list[str]:
