@@ -3,6 +3,7 @@ single-file CleanRL-style example; each trains end to end on a real game."""
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import sys
 from pathlib import Path
@@ -17,7 +18,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 from noisy_agents.envs import make
 from noisy_agents.integrations.sb3 import HearingVecEnv, IntrinsicRewardCallback
 from noisy_agents.integrations.vector import IntrinsicRewardVectorWrapper
-from noisy_agents.rewards import REWARDS, EnvSpec, make_reward
+from noisy_agents.rewards import REWARDS, EnvSpec, Transitions, make_reward
 from noisy_agents.rewards.aep import PREDICT
 from noisy_agents.rewards.pipeline import IntrinsicRewardPipeline
 
@@ -25,6 +26,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 pytestmark = pytest.mark.usefixtures("one_thread")
+#: The prefixes of SB3's own scalars.
+SB3_TAGS = ("rollout/", "time/", "train/")
 
 
 def tensorboard_tags(log_dir: Path) -> set[str]:
@@ -53,26 +56,40 @@ def test_sb3_ppo_with_aep_reaches_phase_two_and_logs_to_tensorboard(tmp_path):
     assert callback.module.metrics()["phase"] == PREDICT  # phase 1 ended after 64 steps
     rewards = model.rollout_buffer.rewards
     assert np.isfinite(rewards).all() and rewards.std() > 0  # the normalised intrinsic reward
-    assert {"intrinsic/reward_mean", "intrinsic/phase", "intrinsic/n_events"} <= tensorboard_tags(
-        tmp_path / "tb"
-    )
+    tags = tensorboard_tags(tmp_path / "tb")
+    # The trainer's names (test_sb3_and_our_trainer_end_phase_one_at_the_same_step compares).
+    assert {"intrinsic_reward_mean", "phase", "n_events", "reward/clusters"} <= tags
+    assert not any(tag.startswith("intrinsic/") for tag in tags)
 
-    # The module's state is saved with the model and comes back before training goes on.
+    # The module's state is saved with the model, as the pipeline's state_dict (the one format
+    # of every loop), and comes back when training starts: from there it continues the same.
     model.save(tmp_path / "model.zip")
     callback.save(tmp_path / "model.intrinsic.pt")
+    saved = torch.load(tmp_path / "model.intrinsic.pt", weights_only=True)
+    assert saved.keys() == {"method", "module", "normalizer"} == callback.state_dict().keys()
     restored = IntrinsicRewardCallback("aep", reward_options=TINY_AEP)
     restored.load(tmp_path / "model.intrinsic.pt")
-    again = PPO.load(tmp_path / "model.zip", env=env, device="cpu")
-    again.learn(64, callback=restored, reset_num_timesteps=False)
+    restored.init_callback(PPO.load(tmp_path / "model.zip", env=env, device="cpu"))  # as learn()
+    batch = env.recorded()  # the last rollout's steps, scored and learned from twice more
+    for _ in range(2):
+        raw, normalised = callback.rewards.rewards(fresh(batch))
+        again_raw, again_normalised = restored.rewards.rewards(fresh(batch))
+        assert torch.equal(raw, again_raw) and torch.equal(normalised, again_normalised)
+        assert callback.rewards.learn(fresh(batch)) == restored.rewards.learn(fresh(batch))
     assert restored.module.metrics() == callback.module.metrics()
     env.close()
+
+
+def fresh(batch: Transitions) -> Transitions:
+    """``batch`` without what a module cached in it, as a new rollout comes."""
+    return dataclasses.replace(batch, derived={}, _frames={})
 
 
 def test_sb3_a2c_with_rnd_adds_intrinsic_to_extrinsic_rewards():
     env = HearingVecEnv("Pong", num_envs=2, seed=0, max_episode_steps=20)
     callback = IntrinsicRewardCallback(
         "rnd",
-        intrinsic_only=False,
+        extrinsic=True,
         int_coef=0.5,
         reward_options={"init_steps": 16, "feature_dim": 32, "hidden_dim": 32},
     )
@@ -110,15 +127,27 @@ def test_sb3_episodes_after_a_warm_up_start_where_they_would_without_one(sb3_see
     warmed.close()
 
 
-def test_sb3_and_our_trainer_end_phase_one_at_the_same_step(tmp_path):
+def test_sb3_and_our_trainer_end_phase_one_at_the_same_step_and_log_the_same_names(tmp_path):
     ours = train(tiny_config(tmp_path, steps=128, reward_options=TINY_AEP)).metrics_log().rows()
     # Each row holds the phase after its update: phase 1 ended with the first row in phase 2.
     phase_one_steps = next(int(r["global_step"]) for r in ours if float(r["phase"]) == PREDICT)
     env = HearingVecEnv("Frostbite", num_envs=2, seed=0)
     callback = IntrinsicRewardCallback("aep", reward_options=TINY_AEP)
-    model = PPO("CnnPolicy", env, n_steps=32, batch_size=32, n_epochs=1, seed=0, device="cpu")
+    model = PPO(
+        "CnnPolicy",
+        env,
+        n_steps=32,
+        batch_size=32,
+        n_epochs=1,
+        seed=0,
+        device="cpu",
+        tensorboard_log=str(tmp_path / "tb"),
+    )
     model.learn(phase_one_steps, callback=callback)
     assert phase_one_steps == 64 and callback.module.metrics()["phase"] == PREDICT
+    # What the callback logs beside SB3's own scalars is named as the trainer's columns.
+    ours_logged = {tag for tag in tensorboard_tags(tmp_path / "tb") if not tag.startswith(SB3_TAGS)}
+    assert "reward/clusters" in ours_logged and ours_logged <= set(ours[0])
     env.close()
 
 
@@ -138,6 +167,7 @@ def test_vector_wrapper_gives_a_reward_every_step_and_learns_every_n():
         rewards.append(reward)
         if "intrinsic_metrics" in info:
             learned.append(step)
+            assert info["intrinsic_metrics"].keys() == {"reward/predictor_loss"}  # the trainer's
     assert learned == [8, 16, 24, 32]
     assert np.abs(np.stack(rewards)).sum(1).all()  # past the warm-up: every step is rewarded
     envs.close()
@@ -156,7 +186,7 @@ def test_vector_wrapper_gives_billiards_audio_visual_reward_every_step():
         _, reward, _, _, info = envs.step(envs.action_space.sample())
         assert np.isfinite(reward).all() and (info["intrinsic_reward"] != 0).all()
         learned += "intrinsic_metrics" in info
-    assert learned == 2 and "discriminator_loss" in info["intrinsic_metrics"]
+    assert learned == 2 and "reward/discriminator_loss" in info["intrinsic_metrics"]
     envs.close()
 
 

@@ -20,7 +20,7 @@ from noisy_agents.integrations.vector import IntrinsicRewardVectorWrapper
 from noisy_agents.rewards import EnvSpec, make_reward
 from noisy_agents.rewards.aep import PREDICT
 from noisy_agents.rewards.normalization import IntrinsicRewardNormalizer
-from noisy_agents.rewards.pipeline import IntrinsicRewardPipeline, clip_extrinsic
+from noisy_agents.rewards.pipeline import IntrinsicRewardPipeline, clip_extrinsic, combine
 from noisy_agents.rewards.recorder import TransitionRecorder
 
 GAME, NUM_ENVS, STEPS, ROLLOUTS, SEED, GAMMA = "Frostbite", 2, 16, 3, 0, 0.99
@@ -70,7 +70,7 @@ class ReplayedActions:
     def __init__(self, actions: np.ndarray) -> None:
         self.actions = iter(torch.from_numpy(actions))
 
-    def act(self, images: torch.Tensor):
+    def act(self, images: torch.Tensor, generator: torch.Generator | None = None):
         zeros = torch.zeros(len(images))
         return next(self.actions), zeros, zeros, {}
 
@@ -205,21 +205,82 @@ class ScoringClicks(gym.Env):
 gym.register("ScoringClicks-v0", entry_point=ScoringClicks)
 
 
-def test_sb3_adds_the_intrinsic_reward_to_the_extrinsic_one_clipped_as_the_trainer_clips_it():
+@pytest.mark.parametrize("extrinsic", [True, False])
+def test_sb3_optimises_the_clipped_extrinsic_plus_the_intrinsic_reward_or_the_intrinsic_alone(
+    extrinsic,
+):
     class KeepingRewards(IntrinsicRewardCallback):
         def _on_rollout_end(self) -> None:
-            self.extrinsic = self.model.rollout_buffer.rewards.copy()
+            self.extrinsic_rewards = self.model.rollout_buffer.rewards.copy()
             self.returned = spy_on_rewards(self.rewards)
             super()._on_rollout_end()
 
-    envs = HearingVecEnv("ScoringClicks-v0", num_envs=NUM_ENVS, seed=SEED)
-    callback = KeepingRewards("rnd", intrinsic_only=False, int_coef=0.5, reward_options=RND)
+    # Episodes end on the time limit at step 10: SB3 bootstraps them with its value head.
+    envs = HearingVecEnv("ScoringClicks-v0", num_envs=NUM_ENVS, seed=SEED, max_episode_steps=10)
+    callback = KeepingRewards("rnd", extrinsic=extrinsic, int_coef=0.5, reward_options=RND)
     model = PPO("CnnPolicy", envs, n_steps=STEPS, batch_size=32, n_epochs=1, gamma=GAMMA)
     model.learn(STEPS * NUM_ENVS, callback=callback)
     [(_, normalised)] = callback.returned
-    assert (callback.extrinsic == 1.0).all()  # the game's 3 per step, clipped
-    np.testing.assert_array_equal(model.rollout_buffer.rewards, 1.0 + 0.5 * normalised.numpy())
-    assert normalised.abs().sum() > 0
+    intrinsic = 0.5 * normalised.numpy()
+    assert np.abs(intrinsic).sum() > 0
+    buffer = model.rollout_buffer
+    # The game's 3 per step, clipped; at the time-limit ends the value bootstraps, unclipped.
+    ends = np.zeros((STEPS, NUM_ENVS), dtype=bool)
+    ends[9] = True
+    assert (callback.extrinsic_rewards[~ends] == 1.0).all()
+    assert (callback.extrinsic_rewards[ends] != 1.0).all()
+    if extrinsic:
+        expected = callback.extrinsic_rewards + intrinsic
+        np.testing.assert_allclose(buffer.rewards, expected, rtol=1e-6)
+    else:
+        np.testing.assert_array_equal(buffer.rewards, intrinsic)
+        assert not buffer.episode_starts.any()  # non-episodic intrinsic returns
+
+
+@pytest.mark.parametrize("extrinsic", [True, False])
+def test_the_vector_wrapper_returns_the_clipped_extrinsic_plus_the_intrinsic_or_it_alone(
+    extrinsic,
+):
+    envs = IntrinsicRewardVectorWrapper(
+        make("ScoringClicks-v0", NUM_ENVS, SEED),
+        "rnd",
+        learn_every=STEPS,
+        int_coef=0.5,
+        extrinsic=extrinsic,
+        reward_options=RND,
+    )
+    envs.reset()
+    for _ in range(4):
+        _, reward, _, _, info = envs.step(envs.action_space.sample())
+        intrinsic = 0.5 * info["intrinsic_reward"]
+        assert np.abs(intrinsic).sum() > 0
+        np.testing.assert_allclose(reward, intrinsic + 1.0 if extrinsic else intrinsic, rtol=1e-6)
+    envs.close()
+
+
+def test_the_integrations_take_the_deprecated_opposite_flag_with_a_warning():
+    with pytest.warns(DeprecationWarning, match="pass extrinsic=True"):
+        assert IntrinsicRewardCallback("rnd", intrinsic_only=False).extrinsic
+    with pytest.warns(DeprecationWarning, match="pass extrinsic=False"):
+        envs = IntrinsicRewardVectorWrapper(
+            make("ScoringClicks-v0", NUM_ENVS, SEED), "rnd", intrinsic_only=True
+        )
+    assert not envs.extrinsic
+    envs.close()
+    with pytest.warns(DeprecationWarning), pytest.raises(ValueError, match="contradicts"):
+        IntrinsicRewardCallback("rnd", extrinsic=True, intrinsic_only=True)
+
+
+def test_a_pipeline_refuses_the_state_of_another_method():
+    spec = EnvSpec((4, 84, 84), 3, 64, 8000)
+    rnd, icm = (
+        IntrinsicRewardPipeline(make_reward(name, spec, "cpu", feature_dim=32), NUM_ENVS, GAMMA)
+        for name in ("rnd", "icm")
+    )
+    state = rnd.state_dict()
+    with pytest.raises(ValueError, match="of method 'rnd', not 'icm'"):
+        icm.load_state_dict(state)
+    rnd.load_state_dict({key: value for key, value in state.items() if key != "method"})
 
 
 def test_extrinsic_rewards_are_clipped_alike_in_torch_and_numpy():
@@ -227,3 +288,10 @@ def test_extrinsic_rewards_are_clipped_alike_in_torch_and_numpy():
     expected = [-1.0, -0.5, 0.0, 0.25, 1.0]
     assert clip_extrinsic(torch.tensor(rewards)).tolist() == expected
     assert clip_extrinsic(np.array(rewards)).tolist() == expected
+
+    # Bootstraps are values, not rewards: added unclipped, and dropped with the extrinsic reward.
+    intrinsic, bootstraps = np.full(5, 0.5), np.array([0.0, 0.0, 0.0, 0.0, 3.0])
+    mixed = combine(intrinsic, np.array(rewards), True, 2.0, bootstraps)
+    assert mixed.tolist() == [0.0, 0.5, 1.0, 1.25, 5.0]
+    assert combine(torch.tensor(intrinsic), torch.tensor(rewards), True, 2.0).tolist()[-1] == 2.0
+    assert combine(intrinsic, np.array(rewards), False, 2.0, bootstraps).tolist() == [1.0] * 5

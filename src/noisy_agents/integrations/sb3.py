@@ -19,10 +19,11 @@ trainer (warm-up before SB3's first step, never in ``num_timesteps``; the same r
 normalised rewards: ``tests/test_pipeline.py``), writes them into the buffer's rewards and
 recomputes SB3's returns and advantages.
 
-The one difference from our trainer, by SB3's design: one value head, so the intrinsic reward
-replaces the extrinsic one (``intrinsic_only``, returns made non-episodic by ignoring episode
-starts) or is added to the (clipped) extrinsic reward in one episodic stream (ours: two heads,
-the intrinsic one non-episodic).
+The one difference from our trainer, by SB3's design: one value head, so the buffer holds one
+reward, :func:`~noisy_agents.rewards.pipeline.combine`'s: the intrinsic reward alone (the
+default, ``extrinsic=False``; returns made non-episodic by ignoring episode starts) or, with
+``extrinsic=True``, added to the clipped extrinsic reward in one episodic stream (ours: two
+heads, the intrinsic one non-episodic).
 """
 
 from __future__ import annotations
@@ -38,10 +39,13 @@ from stable_baselines3.common.vec_env import VecEnv
 from typing_extensions import override
 
 from noisy_agents.envs import make
+from noisy_agents.integrations import extrinsic_flag
 from noisy_agents.rewards import EnvSpec, IntrinsicReward, Transitions, make_reward
 from noisy_agents.rewards.pipeline import (
     IntrinsicRewardPipeline,
     clip_extrinsic,
+    combine,
+    logged_scalars,
     require_policy_learning,
 )
 from noisy_agents.rewards.recorder import TransitionRecorder, concatenate
@@ -52,11 +56,13 @@ class HearingVecEnv(VecEnv):
     stacks ``(4, 84, 84)``; ``info["sound"]`` is the clip the step produced (the episode's
     last one when it ended); ``info["terminal_observation"]``, ``info["TimeLimit.truncated"]``
     and ``info["episode"]`` as SB3's own VecEnvs give them. Between :meth:`start_recording`
-    and :meth:`recorded` it keeps the steps as reward modules take them (image and sound).
+    and :meth:`recorded` it keeps the steps as reward modules take them (image and sound), and
+    the rewards it returned (:meth:`recorded_rewards`).
 
     ``clip_reward``: the rewards it returns are clipped to [-1, 1] as our trainer's extrinsic
     stream (and SB3's ``AtariWrapper``) clips them, before SB3 adds its time-limit bootstraps;
-    ``info["episode"]`` keeps the game's own returns.
+    ``info["episode"]`` keeps the game's own returns. (With :class:`IntrinsicRewardCallback`
+    the reward SB3 optimises is clipped either way.)
     """
 
     def __init__(
@@ -80,6 +86,7 @@ class HearingVecEnv(VecEnv):
         self._actions: np.ndarray | None = None
         self._recorder = TransitionRecorder.for_env(self.envs)
         self._recorded: list[Transitions] | None = None
+        self._recorded_rewards: list[np.ndarray] = []
 
     def spec(self) -> EnvSpec:
         """What a reward module needs to know about these envs."""
@@ -87,13 +94,20 @@ class HearingVecEnv(VecEnv):
 
     def start_recording(self) -> None:
         """Keep the steps from now on (dropping any kept before)."""
-        self._recorded = []
+        self._recorded, self._recorded_rewards = [], []
 
     def recorded(self) -> Transitions:
         """The steps since :meth:`start_recording`, time-major."""
         if not self._recorded:
             raise RuntimeError("no step was recorded: call start_recording() and step first")
         return concatenate(self._recorded)
+
+    def recorded_rewards(self) -> np.ndarray:
+        """The rewards :meth:`step_wait` returned since :meth:`start_recording`, float32
+        ``(steps, num_envs)``: SB3's buffer holds these plus its time-limit bootstraps."""
+        if not self._recorded_rewards:
+            raise RuntimeError("no step was recorded: call start_recording() and step first")
+        return np.stack(self._recorded_rewards)
 
     @override
     def reset(self) -> np.ndarray:
@@ -141,7 +155,11 @@ class HearingVecEnv(VecEnv):
                 },
             )
         reward = np.asarray(reward, dtype=np.float32)
-        return obs["image"], clip_extrinsic(reward) if self.clip_reward else reward, ended, infos
+        if self.clip_reward:
+            reward = clip_extrinsic(reward)
+        if self._recorded is not None:
+            self._recorded_rewards.append(reward.copy())  # SB3 adds its bootstraps in place
+        return obs["image"], reward, ended, infos
 
     @override
     def close(self) -> None:
@@ -169,32 +187,43 @@ class HearingVecEnv(VecEnv):
 
 
 class IntrinsicRewardCallback(BaseCallback):
-    """Adds (or, for intrinsic-only, substitutes) a registry method's intrinsic reward to an SB3
-    on-policy algorithm's rollouts (``PPO``, ``A2C``) on a :class:`HearingVecEnv`.
+    """Substitutes (or, with ``extrinsic``, adds) a registry method's intrinsic reward for an
+    SB3 on-policy algorithm's rollout rewards (``PPO``, ``A2C``) on a :class:`HearingVecEnv`.
 
     Args:
         method: a name of :data:`noisy_agents.rewards.REWARDS` (``aep``, ``icm``, ``rnd``...).
-        intrinsic_only: replace the extrinsic rewards (the paper's Figure 3 setting); else add.
+        extrinsic: also optimise the extrinsic reward, clipped (the trainer's ``--extrinsic``);
+            ``False``, the default, optimises the intrinsic reward alone (the paper's Figure 3
+            setting). The buffer's rewards become
+            :func:`~noisy_agents.rewards.pipeline.combine`'s.
         int_coef: weight of the normalised intrinsic reward.
         seed: the module's seed.
         reward_options: the method's options, as ``--reward-option`` takes them.
+        intrinsic_only: deprecated, the opposite of ``extrinsic`` (warns; goes in the next
+            release).
 
-    The module's scalars go to SB3's logger under ``intrinsic/`` (and so to TensorBoard).
-    :meth:`save` and :meth:`load` keep the module and the normaliser next to the model.
+    The module's scalars go to SB3's logger (and so to TensorBoard) under the trainer's names:
+    ``intrinsic_reward_mean`` (the raw reward), the module's state (AEP's ``phase``,
+    ``n_events``) and its losses as ``reward/<name>``
+    (:func:`~noisy_agents.rewards.pipeline.logged_scalars`). :meth:`save` and :meth:`load` keep
+    the pipeline's :meth:`~noisy_agents.rewards.pipeline.IntrinsicRewardPipeline.state_dict`
+    (the module and the normaliser) next to the model.
     """
 
     def __init__(
         self,
         method: str = "aep",
-        intrinsic_only: bool = True,
+        *,
+        extrinsic: bool = False,
         int_coef: float = 1.0,
         seed: int = 0,
         reward_options: dict[str, Any] | None = None,
         verbose: int = 0,
+        intrinsic_only: bool | None = None,
     ) -> None:
         super().__init__(verbose)
         self.method = method
-        self.intrinsic_only = intrinsic_only
+        self.extrinsic = extrinsic_flag(extrinsic, intrinsic_only, type(self).__name__)
         self.int_coef = int_coef
         self.seed = seed
         self.reward_options = dict(reward_options or {})
@@ -245,36 +274,42 @@ class IntrinsicRewardCallback(BaseCallback):
         batch = self._hearing.recorded()
         raw, intrinsic = self.rewards.rewards(batch)
         losses = self.rewards.learn(batch)
-        intrinsic = intrinsic.numpy()
-        if self.intrinsic_only:
-            buffer.rewards[:] = self.int_coef * intrinsic
+        returned = self._hearing.recorded_rewards()
+        buffer.rewards[:] = combine(
+            intrinsic.numpy(),
+            returned,
+            self.extrinsic,
+            self.int_coef,
+            bootstraps=buffer.rewards - returned,  # what SB3 added at time-limit ends
+        )
+        if self.extrinsic:
+            dones = self.locals["dones"]
+        else:
             buffer.episode_starts[:] = 0.0  # non-episodic intrinsic returns (Burda et al.)
             dones = np.zeros(buffer.n_envs, dtype=bool)
-        else:
-            buffer.rewards[:] += self.int_coef * intrinsic
-            dones = self.locals["dones"]
         buffer.compute_returns_and_advantage(last_values=self.locals["values"], dones=dones)
 
-        self.logger.record("intrinsic/reward_mean", float(raw.mean()))
-        for key, value in {**losses, **self.module.metrics()}.items():
-            self.logger.record(f"intrinsic/{key}", value)
+        self.logger.record("intrinsic_reward_mean", float(raw.mean()))
+        for key, value in logged_scalars(self.module, losses).items():
+            self.logger.record(key, value)
 
     # ------------------------------------------------------------------- checkpoints
     def state_dict(self) -> dict[str, Any]:
-        """The module's and the normaliser's state (tensors and numbers only)."""
-        return {"method": self.method, **self.rewards.state_dict()}
+        """The pipeline's state, as
+        :meth:`~noisy_agents.rewards.pipeline.IntrinsicRewardPipeline.state_dict` gives it."""
+        return self.rewards.state_dict()
 
     def save(self, path: str | Path) -> Path:
-        """Write the state to ``path`` (say ``model.zip``'s neighbour ``model.intrinsic.pt``)."""
+        """Write :meth:`state_dict` to ``path`` (say ``model.zip``'s neighbour
+        ``model.intrinsic.pt``)."""
         path = Path(path)
         torch.save(self.state_dict(), path)
         return path
 
     def load(self, path: str | Path) -> None:
-        """Restore a :meth:`save` d state; before training starts, it waits for the module."""
+        """Restore a :meth:`save` d state (a state of another method is refused); before
+        training starts, it waits for the module."""
         state = torch.load(path, map_location="cpu", weights_only=True)
-        if state["method"] != self.method:
-            raise ValueError(f"the saved state is of method '{state['method']}', not {self.method}")
         if self.rewards is None:
             self._pending_state = state
         else:

@@ -9,10 +9,12 @@ import torch
 from gymnasium.vector import VectorEnv, VectorWrapper
 from typing_extensions import override
 
+from noisy_agents.integrations import extrinsic_flag
 from noisy_agents.rewards import EnvSpec, IntrinsicReward, Transitions, make_reward
 from noisy_agents.rewards.pipeline import (
     IntrinsicRewardPipeline,
-    clip_extrinsic,
+    combine,
+    logged_scalars,
     require_policy_learning,
 )
 from noisy_agents.rewards.recorder import TransitionRecorder, concatenate
@@ -31,8 +33,15 @@ class IntrinsicRewardVectorWrapper(VectorWrapper):
     resets the envs with the seeds ``make(env, num_envs, seed)`` gives them, as our trainer
     does, so that the caller's episodes start where they would without a warm-up).
     ``info["intrinsic_reward"]`` holds the normalised rewards, and the returned reward is
-    ``int_coef`` times them (``intrinsic_only``) or the clipped extrinsic reward plus that.
-    ``info["intrinsic_metrics"]`` holds the module's losses on the steps it learned.
+    :func:`~noisy_agents.rewards.pipeline.combine`'s: ``int_coef`` times them, plus, with
+    ``extrinsic`` (the trainer's flag and meaning; default ``False``, the intrinsic reward
+    alone), the clipped extrinsic reward. ``info["intrinsic_metrics"]``, on the steps it
+    learned, holds the module's state and losses under the trainer's names (``phase``,
+    ``reward/<loss>``: :func:`~noisy_agents.rewards.pipeline.logged_scalars`). To save the
+    module and its normaliser, keep the ``rewards`` pipeline's ``state_dict()``, the format
+    every loop saves (the steps scored since the last update are not in it).
+    ``intrinsic_only`` is deprecated, the opposite of ``extrinsic`` (warns; goes in the next
+    release).
 
     Scored step by step, each reward is normalised by the statistics so far (a rollout loop
     divides a rollout by those after it), and a module whose reward depends on what it scored
@@ -45,13 +54,16 @@ class IntrinsicRewardVectorWrapper(VectorWrapper):
         method: str = "aep",
         learn_every: int = 128,
         int_coef: float = 1.0,
-        intrinsic_only: bool = True,
+        *,
+        extrinsic: bool = False,
         gamma: float = 0.99,
         seed: int = 0,
         device: str = "cpu",
         reward_options: dict[str, Any] | None = None,
+        intrinsic_only: bool | None = None,
     ) -> None:
         super().__init__(env)
+        self.extrinsic = extrinsic_flag(extrinsic, intrinsic_only, type(self).__name__)
         if learn_every < 1:
             raise ValueError(f"learn_every must be a positive integer, got {learn_every}")
         module = make_reward(
@@ -61,7 +73,6 @@ class IntrinsicRewardVectorWrapper(VectorWrapper):
         self.rewards = IntrinsicRewardPipeline(module, env.num_envs, gamma)
         self.learn_every = learn_every
         self.int_coef = int_coef
-        self.intrinsic_only = intrinsic_only
         self.seed = seed
         self._recorder = TransitionRecorder.for_env(env)
         self._pending: list[Transitions] = []
@@ -95,10 +106,6 @@ class IntrinsicRewardVectorWrapper(VectorWrapper):
         info["intrinsic_reward"] = intrinsic
         if len(self._pending) >= self.learn_every:
             batch, self._pending = concatenate(self._pending), []
-            info["intrinsic_metrics"] = {
-                **self.rewards.learn(batch),
-                **self.rewards.module.metrics(),
-            }
-        extrinsic = clip_extrinsic(np.asarray(reward, dtype=np.float64))
-        total = self.int_coef * intrinsic + (0.0 if self.intrinsic_only else extrinsic)
+            info["intrinsic_metrics"] = logged_scalars(self.module, self.rewards.learn(batch))
+        total = combine(intrinsic, np.asarray(reward), self.extrinsic, self.int_coef)
         return obs, total, terminated, truncated, info

@@ -13,13 +13,16 @@ in each (``tests/test_pipeline.py`` checks it):
    that changes the module's reward (AEP's phase switch) the statistics restart, so that the
    new reward is normalised by its own returns only.
 
-Loops that add the intrinsic reward to the extrinsic one clip the extrinsic reward first
-(:func:`clip_extrinsic`, as Mnih et al. and our trainer's extrinsic stream).
+Loops with one value head (SB3's, a step-by-step loop's) optimise :func:`combine`'s reward, with
+the trainer's ``extrinsic`` flag and meaning; wherever the extrinsic reward is used it is
+clipped first (:func:`clip_extrinsic`, as Mnih et al. and our trainer's extrinsic stream).
+The integrations save the pipeline as :meth:`~IntrinsicRewardPipeline.state_dict` gives it, and
+every loop logs the module's scalars under the trainer's names (:func:`logged_scalars`).
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import torch
@@ -34,6 +37,9 @@ from noisy_agents.rewards.random_rollouts import random_rollout
 #: Extrinsic rewards are clipped to [-EXTRINSIC_CLIP, EXTRINSIC_CLIP] wherever they are used.
 EXTRINSIC_CLIP = 1.0
 
+#: Per-step rewards, torch or numpy alike.
+Rewards = TypeVar("Rewards", torch.Tensor, np.ndarray)
+
 
 class NonFiniteError(UserError):
     """A loss or reward became NaN/inf."""
@@ -44,6 +50,37 @@ def clip_extrinsic(rewards: torch.Tensor | np.ndarray) -> Any:
     if isinstance(rewards, torch.Tensor):
         return rewards.clamp(-EXTRINSIC_CLIP, EXTRINSIC_CLIP)
     return np.clip(rewards, -EXTRINSIC_CLIP, EXTRINSIC_CLIP)
+
+
+def combine(
+    intrinsic: Rewards,
+    extrinsic_rewards: Rewards,
+    extrinsic: bool,
+    int_coef: float = 1.0,
+    bootstraps: Rewards | float = 0.0,
+) -> Rewards:
+    """The reward a loop with one value head optimises, torch or numpy, element by element.
+
+    ``int_coef`` times the normalised ``intrinsic`` reward; with ``extrinsic`` (the trainer's
+    flag and meaning: also optimise the game's reward) plus ``extrinsic_rewards`` clipped by
+    :func:`clip_extrinsic` and the ``bootstraps`` a loop adds at time-limit ends (values, not
+    rewards: not clipped, as in the trainer's extrinsic stream). Without it (the default of
+    ``noisy-agents train``) the intrinsic reward alone: the extrinsic rewards and their
+    bootstraps are dropped. Our trainer keeps the two rewards in two value streams instead.
+    """
+    weighted = int_coef * intrinsic
+    if not extrinsic:
+        return weighted
+    return weighted + clip_extrinsic(extrinsic_rewards) + bootstraps
+
+
+def logged_scalars(module: IntrinsicReward, losses: dict[str, float]) -> dict[str, float]:
+    """What a loop logs of ``module`` after it learned, under the trainer's names (its
+    ``metrics.csv`` columns and TensorBoard tags), so that every loop's logs read alike: the
+    module's state as :meth:`~noisy_agents.rewards.base.IntrinsicReward.metrics` names it
+    (AEP's ``phase`` and ``n_events``), and ``losses`` (what it learned, as
+    :meth:`IntrinsicRewardPipeline.learn` returns them) as ``reward/<name>``."""
+    return {**module.metrics(), **{f"reward/{key}": value for key, value in losses.items()}}
 
 
 def require_policy_learning(module: IntrinsicReward, loop: str) -> None:
@@ -126,11 +163,22 @@ class IntrinsicRewardPipeline:
         return losses
 
     def state_dict(self) -> dict[str, Any]:
-        """The module's and the normaliser's state (tensors, numbers and strings only)."""
-        return {"module": self.module.state_dict(), "normalizer": self.normalizer.state_dict()}
+        """The method's name, the module's and the normaliser's state (tensors, numbers and
+        strings only): the one format a loop saves the pipeline in (the SB3 callback's
+        ``save``; the trainer's checkpoints hold the module's and the normaliser's state at
+        their top level, beside the config that names the method)."""
+        return {
+            "method": self.module.name,
+            "module": self.module.state_dict(),
+            "normalizer": self.normalizer.state_dict(),
+        }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore what :meth:`state_dict` returned."""
+        """Restore what :meth:`state_dict` returned. A state of another method is refused; one
+        that names none (the trainer's, whose config names it) is taken as this method's."""
+        method = state.get("method", self.module.name)
+        if method != self.module.name:
+            raise ValueError(f"the saved state is of method '{method}', not '{self.module.name}'")
         self.module.load_state_dict(state["module"])
         self.normalizer.load_state_dict(state["normalizer"])
         self.reward_stage = self.module.reward_stage
