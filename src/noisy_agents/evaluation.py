@@ -2,18 +2,18 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from noisy_agents.agent.networks import ActorCritic
+from noisy_agents.agent.networks import ActorCritic, PolicyActor
 from noisy_agents.agent.setup import make_policy
 from noisy_agents.envs import make_single_env
 from noisy_agents.errors import UserError
 from noisy_agents.rewards import reward_class
+from noisy_agents.rewards.actors import Actor, UniformActor
 from noisy_agents.runs import RunDirectory
 
 
@@ -35,21 +35,20 @@ def load_policy(run: RunDirectory, env_name: str, num_actions: int) -> ActorCrit
     return policy.eval()
 
 
-def load_actor(run: RunDirectory, env_name: str, num_actions: int, seed: int) -> Callable:
-    """How the run acts on one image observation: its saved policy's action, drawn as in
-    training, or a uniform one for the random-policy reference (method ``random``)."""
+def load_actor(run: RunDirectory, env_name: str, num_actions: int, seed: int) -> Actor:
+    """How the run acts in ``env_name`` (an env of ``num_actions`` actions): its saved policy,
+    its actions drawn as in training from a generator seeded with ``seed``, or uniform actions
+    drawn from ``seed`` for a method that trains no policy (the random-policy reference,
+    ``random``: not the untrained network its checkpoint holds)."""
     if not reward_class(run.config().method).trains_policy:
-        rng = np.random.default_rng(seed)
-        return lambda image: int(rng.integers(num_actions))
+        return UniformActor(num_actions, np.random.default_rng(seed))
     policy = load_policy(run, env_name, num_actions)
-    generator = torch.Generator().manual_seed(seed)
+    return PolicyActor(policy, torch.Generator().manual_seed(seed))
 
-    def act(image: np.ndarray) -> int:
-        with torch.no_grad():
-            action, _, _, _ = policy.act(torch.from_numpy(image)[None], generator=generator)
-        return int(action.item())
 
-    return act
+def single_action(actor: Actor, image: np.ndarray) -> int:
+    """``actor``'s action for one env's image observation."""
+    return int(actor.act(torch.from_numpy(image)[None]).actions[0])
 
 
 def evaluate_run(run_dir: str | Path, episodes: int, seed: int, max_steps: int) -> dict[str, Any]:
@@ -57,11 +56,11 @@ def evaluate_run(run_dir: str | Path, episodes: int, seed: int, max_steps: int) 
     run = RunDirectory.open(run_dir)
     config = run.config()
     env = make_single_env(config.env, **{**config.env_options, "max_episode_steps": max_steps})
-    act = load_actor(run, config.env, int(env.action_space.n), seed)
+    actor = load_actor(run, config.env, int(env.action_space.n), seed)
     returns, lengths = [], []
     obs, _ = env.reset(seed=seed)
     while len(returns) < episodes:
-        obs, _, terminated, truncated, info = env.step(act(obs["image"]))
+        obs, _, terminated, truncated, info = env.step(single_action(actor, obs["image"]))
         if terminated or truncated:
             returns.append(float(info["episode"]["r"]))
             lengths.append(int(info["episode"]["l"]))
@@ -87,11 +86,11 @@ def record_run(run_dir: str | Path, out: str | Path, steps: int, seed: int) -> P
     run = RunDirectory.open(run_dir)
     config = run.config()
     env = make_single_env(config.env, render_mode="rgb_array", **config.env_options)
-    act = load_actor(run, config.env, int(env.action_space.n), seed)
+    actor = load_actor(run, config.env, int(env.action_space.n), seed)
     obs, _ = env.reset(seed=seed)
     frames, audio = [], []
     for _ in range(steps):
-        obs, _, terminated, truncated, _ = env.step(act(obs["image"]))
+        obs, _, terminated, truncated, _ = env.step(single_action(actor, obs["image"]))
         frames.append(env.render())
         audio.append(obs["sound"])
         if terminated or truncated:

@@ -1,7 +1,9 @@
 """Collecting a rollout: the policy (or uniform random actions) steps the envs ``T`` times.
 
-Steps are recorded by the same :class:`~noisy_agents.rewards.recorder.TransitionRecorder` that
-every loop feeding a reward module uses, into the trainer's preallocated :class:`Rollout`.
+The policy acts as a :class:`~noisy_agents.agent.networks.PolicyActor`, uniform actions come
+from a :class:`~noisy_agents.rewards.actors.UniformActor`. Steps are recorded by the same
+:class:`~noisy_agents.rewards.recorder.TransitionRecorder` that every loop feeding a reward
+module uses, into the trainer's preallocated :class:`Rollout`.
 """
 
 from __future__ import annotations
@@ -12,8 +14,9 @@ import numpy as np
 import torch
 from gymnasium.vector import VectorEnv
 
-from noisy_agents.agent.networks import ActorCritic
+from noisy_agents.agent.networks import ActorCritic, PolicyActor
 from noisy_agents.agent.rollout import Rollout
+from noisy_agents.rewards.actors import Actor, UniformActor
 from noisy_agents.rewards.recorder import TransitionRecorder
 
 
@@ -38,17 +41,9 @@ class RolloutCollector:
     ) -> None:
         self.envs = envs
         self.device = device
-        self.action_rng = action_rng
+        self.uniform = UniformActor(int(envs.single_action_space.n), action_rng)
         self.extrinsic_gamma = extrinsic_gamma
         self.recorder = TransitionRecorder.for_env(envs)
-        self.num_actions = int(envs.single_action_space.n)
-        # Images reach a GPU from pinned memory without blocking; the action's copy back (which
-        # the envs need) is the step's one synchronisation, after which the buffer is free again.
-        self._staging = torch.empty(
-            (envs.num_envs, *envs.single_observation_space["image"].shape),
-            dtype=torch.uint8,
-            pin_memory=device.type == "cuda",
-        )
 
     @property
     def observation(self) -> tuple[torch.Tensor, torch.Tensor]:
@@ -64,23 +59,18 @@ class RolloutCollector:
         """Fill ``rollout`` with ``T`` steps of every env, acting with ``policy`` (``None``:
         uniformly at random); returns the episodes that ended, in order, each as its step
         ``t``, ``env_index``, ``extrinsic_return``, ``length`` and the env's own counters."""
-        steps, num_envs = rollout.actions.shape
+        actor: Actor = self.uniform if policy is None else PolicyActor(policy, device=self.device)
         episodes: list[dict[str, Any]] = []
-        for t in range(steps):
+        for t in range(len(rollout.actions)):
             image, sound = self.observation
             rollout.observations[t] = image
             rollout.observation_sounds[t] = sound
-            with torch.inference_mode():
-                if policy is None:
-                    action = torch.from_numpy(
-                        self.action_rng.integers(0, self.num_actions, num_envs)
-                    )
-                else:
-                    action, log_prob, _, value = policy.act(self._on_device(image))
-                    rollout.log_probs[t] = log_prob
-                    for head, head_values in rollout.values.items():
-                        head_values[t] = value[head]
-                    action = action.cpu()
+            acted = actor.act(image)
+            if acted.log_probs is not None:
+                rollout.log_probs[t] = acted.log_probs
+                for head, head_values in rollout.values.items():
+                    head_values[t] = acted.values[head]
+            action = acted.actions
             rollout.actions[t] = action
             obs, reward, terminated, truncated, info = self.envs.step(action.numpy())
             step = self.recorder.record(action.numpy(), obs, terminated, truncated, info)
@@ -123,9 +113,3 @@ class RolloutCollector:
         with torch.no_grad():
             value = policy.values(final_image[None].to(self.device))["ext"].item()
         return self.extrinsic_gamma * value
-
-    def _on_device(self, images: torch.Tensor) -> torch.Tensor:
-        """``images`` on the policy's device; through pinned staging memory to a GPU."""
-        if self.device.type == "cpu":
-            return images
-        return self._staging.copy_(images).to(self.device, non_blocking=True)

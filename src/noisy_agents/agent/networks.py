@@ -1,4 +1,6 @@
-"""The policy: Nature-CNN torso, a categorical actor and one value head per reward stream."""
+"""The policy: Nature-CNN torso, a categorical actor and one value head per reward stream;
+:class:`PolicyActor`, the policy as the :class:`~noisy_agents.rewards.actors.Actor` that
+training, ``evaluate`` and ``sounds`` act through."""
 
 from __future__ import annotations
 
@@ -7,6 +9,7 @@ from torch import nn
 from torch.distributions import Categorical
 
 from noisy_agents.nn import PRECISIONS, autocast, conv_input, orthogonal_init_
+from noisy_agents.rewards.actors import ActorOutput
 
 
 class ActorCritic(nn.Module):
@@ -77,3 +80,41 @@ class ActorCritic(nn.Module):
             actions = torch.multinomial(distribution.probs, 1, True, generator=generator)[:, 0]
         values = {head: critic(hidden).squeeze(-1) for head, critic in self.critics.items()}
         return actions, distribution.log_prob(actions), distribution.entropy(), values
+
+
+class PolicyActor:
+    """Acts with ``policy``'s sampled actions (:meth:`ActorCritic.act`), drawn from
+    ``generator`` (torch's default one when None, as training draws them), with their
+    log-probabilities and values.
+
+    Images reach a GPU ``device`` through pinned staging memory without blocking; the actions'
+    copy back to the CPU (which the envs need) is the step's one synchronisation, after which
+    the staging memory is free again.
+    """
+
+    def __init__(
+        self,
+        policy: ActorCritic,
+        generator: torch.Generator | None = None,
+        device: torch.device | str = "cpu",
+    ) -> None:
+        self.policy = policy
+        self.generator = generator
+        self.device = torch.device(device)
+        self._staging: torch.Tensor | None = None
+
+    def act(self, images: torch.Tensor) -> ActorOutput:
+        """The policy's actions for ``images`` (on the CPU), its log-probabilities and values
+        (on ``device``)."""
+        with torch.inference_mode():
+            actions, log_probs, _, values = self.policy.act(
+                self._on_device(images), generator=self.generator
+            )
+        return ActorOutput(actions.cpu(), log_probs, values)
+
+    def _on_device(self, images: torch.Tensor) -> torch.Tensor:
+        if self.device.type == "cpu":
+            return images
+        if self._staging is None or self._staging.shape != images.shape:
+            self._staging = torch.empty(images.shape, dtype=images.dtype, pin_memory=True)
+        return self._staging.copy_(images).to(self.device, non_blocking=True)

@@ -44,6 +44,7 @@ from noisy_agents.audio.wav import write_wav  # noqa: E402
 from noisy_agents.envs import make  # noqa: E402
 from noisy_agents.errors import UserError  # noqa: E402
 from noisy_agents.gallery import draw_gallery  # noqa: E402
+from noisy_agents.rewards.actors import Actor, UniformActor  # noqa: E402
 from noisy_agents.rewards.aep import AEPOptions  # noqa: E402
 from noisy_agents.rewards.recorder import TransitionRecorder  # noqa: E402
 from noisy_agents.rewards.sound_clusters import OnlineSoundClusters  # noqa: E402
@@ -173,19 +174,14 @@ def record_vector_env(
     num_envs = envs.num_envs
     num_actions = int(envs.single_action_space.n)
     env = name
-    policy = None
-    if policy_dir is not None:
-        from noisy_agents.evaluation import load_policy
-        from noisy_agents.rewards import reward_class
+    if policy_dir is None:
+        actor: Actor = UniformActor(num_actions, np.random.default_rng(seed))
+    else:
+        from noisy_agents.evaluation import load_actor
         from noisy_agents.runs import RunDirectory
 
-        run = RunDirectory.open(policy_dir)
-        # The random-policy reference plays uniform actions, as `evaluate` plays it, not the
-        # untrained network its checkpoint holds.
-        if reward_class(run.config().method).trains_policy:
-            policy = load_policy(run, env, num_actions)
-    rng = np.random.default_rng(seed)
-    generator = torch.Generator().manual_seed(seed)
+        # As `evaluate` plays the run (uniform actions for the random-policy reference).
+        actor = load_actor(RunDirectory.open(policy_dir), env, num_actions, seed)
     length = steps // num_envs
     obs, info = envs.reset()
     recorder = TransitionRecorder.for_env(envs)
@@ -200,12 +196,7 @@ def record_vector_env(
     episode_ends = np.zeros((length, num_envs), dtype=bool)
     lives = np.asarray(info.get("lives", np.zeros(num_envs)))
     for t in range(length):
-        if policy is None:
-            action = rng.integers(0, num_actions, num_envs)
-        else:
-            with torch.no_grad():
-                action, _, _, _ = policy.act(torch.from_numpy(obs["image"]), generator=generator)
-            action = action.numpy()
+        action = actor.act(torch.from_numpy(obs["image"])).actions.numpy()
         obs, reward, terminated, truncated, info = envs.step(action)
         step = recorder.record(action, obs, terminated, truncated, info)
         clips[t], frames[t] = step.sounds.numpy(), step.next_observations[:, -1].numpy()

@@ -6,6 +6,7 @@ autocast.
 linear layers in one product, the reference codes' activation and initialisations.
 :mod:`~noisy_agents.nn.statistics`: the two running mean/std estimators, one for frames on the
 device and one for feature vectors on the CPU (their docstrings say why there are two).
+:mod:`~noisy_agents.nn.training`: the reward modules' training loop, epochs of minibatch steps.
 """
 
 from noisy_agents.nn.compute import DEVICES, FRAME_DTYPES, PRECISIONS, autocast, select_device
@@ -20,6 +21,7 @@ from noisy_agents.nn.layers import (
     orthogonal_init_,
 )
 from noisy_agents.nn.statistics import RunningMeanStd, RunningStandardizer
+from noisy_agents.nn.training import train_minibatches
 
 __all__ = [
     "DEVICES",
@@ -37,4 +39,5 @@ __all__ = [
     "glorot_init_",
     "orthogonal_init_",
     "select_device",
+    "train_minibatches",
 ]

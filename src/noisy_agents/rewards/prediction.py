@@ -1,8 +1,9 @@
 """The base of the prediction-error baselines (ICM, RF, RND, Disagreement): warm-up and training.
 
 :class:`PredictionReward` holds what every baseline does the same way: a warm-up of statistics
-on random-action rollouts, Adam training over epochs x minibatches, rewards computed in chunks
-without gradients, standardised sound features for the ``*-sound`` variants, and checkpoints.
+on random-action rollouts, Adam training over epochs x minibatches
+(:func:`~noisy_agents.nn.train_minibatches`), rewards computed in chunks without gradients,
+standardised sound features for the ``*-sound`` variants, and checkpoints.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from torch import nn
 from typing_extensions import override
 
 from noisy_agents.errors import UserError
-from noisy_agents.nn import RunningMeanStd, RunningStandardizer, autocast
+from noisy_agents.nn import RunningMeanStd, RunningStandardizer, autocast, train_minibatches
 from noisy_agents.rewards.base import EnvSpec, IntrinsicReward, Transitions
 from noisy_agents.rewards.options import NetworkOptions, option
 from noisy_agents.rewards.sound import BatchSoundFeatures
@@ -188,22 +189,18 @@ class PredictionReward(IntrinsicReward):
             return {}
         self._fit_statistics(batch, warmup=False)
         batch_size = math.ceil(len(batch) / self.options.minibatches)
-        history: list[dict[str, torch.Tensor]] = []
-        for _ in range(self.options.epochs):
-            minibatches = (
-                batch.env_minibatches(self.options.minibatches, self.generator)
-                if self.env_minibatches
-                else batch.minibatches(batch_size, self.generator)
-            )
-            for rows in minibatches:
-                with autocast(self.device, self.options.precision):
-                    losses = self._losses(batch, rows)
-                self.optimizer.zero_grad(set_to_none=True)
-                sum(losses.values()).backward()
-                self.optimizer.step()
-                history.append({key: value.detach() for key, value in losses.items()})
-        # One device-to-host copy per loss, not one per step.
-        return {key: torch.stack([h[key] for h in history]).mean().item() for key in history[0]}
+
+        def minibatches() -> list[torch.Tensor]:
+            if self.env_minibatches:
+                return batch.env_minibatches(self.options.minibatches, self.generator)
+            return batch.minibatches(batch_size, self.generator)
+
+        def losses(rows: torch.Tensor) -> dict[str, torch.Tensor]:
+            with autocast(self.device, self.options.precision):
+                return self._losses(batch, rows)
+
+        history = train_minibatches(self.optimizer, self.options.epochs, minibatches, losses)
+        return {name: values.mean().item() for name, values in history.items()}
 
     @override
     def state_dict(self) -> dict[str, Any]:

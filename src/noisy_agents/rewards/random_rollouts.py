@@ -12,8 +12,10 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import torch
 from gymnasium.vector import VectorEnv
 
+from noisy_agents.rewards.actors import UniformActor
 from noisy_agents.rewards.base import EnvSpec, Transitions
 from noisy_agents.rewards.recorder import TransitionRecorder, concatenate
 
@@ -21,15 +23,16 @@ from noisy_agents.rewards.recorder import TransitionRecorder, concatenate
 def random_rollout(
     envs: VectorEnv, steps: int, rng: np.random.Generator, observation: dict[str, np.ndarray]
 ) -> tuple[Transitions, dict[str, np.ndarray]]:
-    """``steps`` uniformly random steps of every env of ``envs`` (observing ``image`` and
-    ``sound``, autoreset SAME_STEP), starting at ``observation``; the transitions, flattened
-    time-major, and the observation the envs stand at after them."""
-    num_envs, num_actions = envs.num_envs, int(envs.single_action_space.n)
+    """``steps`` uniformly random steps (a :class:`UniformActor` drawing from ``rng``) of every
+    env of ``envs`` (observing ``image`` and ``sound``, autoreset SAME_STEP), starting at
+    ``observation``; the transitions, flattened time-major, and the observation the envs stand
+    at after them."""
+    actor = UniformActor(int(envs.single_action_space.n), rng)
     recorder = TransitionRecorder.for_env(envs)
     recorder.start(observation)
     recorded = []
     for _ in range(steps):
-        action = rng.integers(0, num_actions, size=num_envs)
+        action = actor.act(torch.from_numpy(recorder.observation["image"])).actions.numpy()
         following, _, terminated, truncated, info = envs.step(action)
         recorded.append(recorder.record(action, following, terminated, truncated, info))
     return concatenate(recorded), recorder.observation

@@ -26,7 +26,7 @@ from typing_extensions import override
 
 from noisy_agents.audio.wav import write_wav
 from noisy_agents.errors import UserError
-from noisy_agents.nn import FRAME_DTYPES, ConvEncoder, autocast
+from noisy_agents.nn import FRAME_DTYPES, ConvEncoder, autocast, train_minibatches
 from noisy_agents.rewards.base import EnvSpec, Transitions
 from noisy_agents.rewards.options import NetworkOptions, option
 from noisy_agents.rewards.sound_clusters import OnlineSoundClusters
@@ -165,19 +165,21 @@ class Target(ABC):
         if targets is None:  # compute saw this batch in pieces (a per-step loop): label it now
             targets = self._targets(self.standardise(features))
         frames = batch.frames(self.device, FRAME_DTYPES[self.options.precision])
-        losses = []
-        for _ in range(self.options.epochs):
-            for index in batch.minibatches(len(batch) // self.options.minibatches, self.generator):
-                with autocast(self.device, self.options.precision):
-                    outputs = self.classifier(
-                        frames.rows(index), batch.actions[index].to(self.device)
-                    )
-                loss = self._errors(outputs.float(), targets[index].to(self.device)).mean()
-                self.optimizer.zero_grad()
-                loss.backward()
-                self.optimizer.step()
-                losses.append(loss.item())
-        return {self.loss_name: float(np.mean(losses)), **self._last}
+
+        def minibatches() -> list[torch.Tensor]:
+            return batch.minibatches(len(batch) // self.options.minibatches, self.generator)
+
+        def losses(index: torch.Tensor) -> dict[str, torch.Tensor]:
+            with autocast(self.device, self.options.precision):
+                outputs = self.classifier(frames.rows(index), batch.actions[index].to(self.device))
+            loss = self._errors(outputs.float(), targets[index].to(self.device)).mean()
+            return {self.loss_name: loss}
+
+        history = train_minibatches(self.optimizer, self.options.epochs, minibatches, losses)
+        # The steps' float32 losses averaged in float64 (the baselines average theirs in float32
+        # on the device: the two differ in the last bits, and each module's logged loss is its own).
+        loss = float(np.mean(history[self.loss_name].cpu().numpy().astype(np.float64)))
+        return {self.loss_name: loss, **self._last}
 
     def save_artifacts(self, directory: Path) -> None:  # noqa: B027 - most targets have none
         """Write the target's human-facing results under the run's ``events/``."""
