@@ -3,6 +3,8 @@ analysis, opened from ``file://`` in headless Chromium (Debian's, driven by Play
 page loads with no console error and no failed request, every image and clip loads, the clips
 are those of their event class, the tables hold the markdown report's numbers, and every link
 resolves; each class also has one player of its clips strung together, long enough to hear.
+A page per game shows every arm's curves as the report draws them, the report's tables of the
+game and its AEP run's classes, playing the run page's own copies of the clips.
 A run directory as a fresh checkout has it (no ``events/examples.npz``) still shows its classes'
 frames, and the sound sources of its classes where its summary has them. Screenshots of every
 page go to the tests' temp dir. Also: TensorBoard's audio tab."""
@@ -25,6 +27,8 @@ from scipy.io import wavfile
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from noisy_agents.cli import main
+from noisy_agents.experiments.aggregate import load_runs
+from noisy_agents.experiments.plots import method_colours, plot_loaded_runs
 from noisy_agents.experiments.report import write_report
 from noisy_agents.experiments.site import JOIN_GAP_SECONDS, JOIN_SECONDS
 from noisy_agents.experiments.sounds import analyse, profile_sounds, record_sounds
@@ -39,7 +43,8 @@ SOUND_ENVS = 4
 #: fetched from the element's own source and decoded by the Web Audio API at its sample rate.
 READ_PAGE = """async () => {
   const audios = [...document.querySelectorAll('audio')];
-  await Promise.all(audios.map(a => a.readyState >= 1 ? null : new Promise(done => {
+  // A clip that failed before this ran (a missing file) fires no more events: wait for none.
+  await Promise.all(audios.map(a => a.readyState >= 1 || a.error ? null : new Promise(done => {
     a.addEventListener('loadedmetadata', done, {once: true});
     a.addEventListener('error', done, {once: true});
   })));
@@ -67,6 +72,7 @@ READ_PAGE = """async () => {
     clips: clips,
     images: [...document.images].map(i => [i.currentSrc, i.complete && i.naturalWidth]),
     links: [...document.querySelectorAll('a[href]')].map(a => a.href),
+    sources: [...document.querySelectorAll('[src], [href]')].map(e => e.src || e.href),
     tables: [...document.querySelectorAll('table')].map(t =>
       [...t.rows].map(r => [...r.cells].map(c => c.innerText.trim()))),
     captions: [...document.querySelectorAll('table')].map(t =>
@@ -84,6 +90,7 @@ class Page:
     clips: list[dict] = field(default_factory=list)
     images: list[list] = field(default_factory=list)
     links: list[str] = field(default_factory=list)
+    sources: list[str] = field(default_factory=list)  #: every src and href, resolved
     tables: list[list[list[str]]] = field(default_factory=list)
     captions: list[str] = field(default_factory=list)
 
@@ -121,12 +128,14 @@ def train_record(root: Path, runs: list[tuple[str, str, int, dict]]) -> Path:
 @pytest.fixture(scope="module")
 def record(tmp_path_factory) -> Path:
     """An AEP run (phase 2 from its second rollout) and two random-policy runs on Frostbite,
-    one without TensorBoard audio; and an unfinished run, which ``--finished`` leaves out."""
+    one without TensorBoard audio, and a random-policy run on Amidar (a second game, with no
+    intrinsic reward); and an unfinished run, which ``--finished`` leaves out."""
     short = {"steps": 128, "env_options": SHORT_EPISODES}
     root = train_record(tmp_path_factory.mktemp("record"), [
         ("Frostbite", "aep", 0, short),
         ("Frostbite", "random", 0, short),
         ("Frostbite", "random", 1, {**short, "tb_audio": False}),
+        ("Amidar", "random", 0, short),
     ])  # fmt: skip
     unfinished = root / "tiny" / "Frostbite" / "random" / "seed2"
     train(tiny_config(root, method="random", seed=2, run_dir=str(unfinished), **short))
@@ -179,6 +188,7 @@ def visit(browser, path: Path, screenshot: Path) -> Page:
     page.goto(path.as_uri(), wait_until="load")
     read = page.evaluate(READ_PAGE)
     found.clips, found.images, found.links = read["clips"], read["images"], read["links"]
+    found.sources = read["sources"]
     found.tables, found.captions = read["tables"], read["captions"]
     page.screenshot(path=screenshot, full_page=True)
     page.close()
@@ -223,7 +233,10 @@ def same_samples(decoded: list[float], pcm: np.ndarray) -> bool:
 # --------------------------------------------------------------------------------- tests
 def test_every_page_loads_with_its_images_clips_and_links(pages, site):
     assert sorted(pages) == [
+        "games/tiny/Amidar/index.html",
+        "games/tiny/Frostbite/index.html",
         "index.html",
+        "runs/tiny/Amidar/random/seed0/index.html",
         "runs/tiny/Frostbite/aep/seed0/index.html",
         "runs/tiny/Frostbite/random/seed0/index.html",
         "runs/tiny/Frostbite/random/seed1/index.html",
@@ -232,9 +245,11 @@ def test_every_page_loads_with_its_images_clips_and_links(pages, site):
     for name, page in pages.items():
         assert page.problems == [], name
         assert page.images and all(width > 0 for _, width in page.images), (name, page.images)
-        for link in page.links:
-            assert file_of(link).is_file(), (name, link)
-            assert site in file_of(link).parents, (name, link)  # the site holds what it shows
+        # Every link, image and clip (the favicon aside: none, inline).
+        for source in page.sources:
+            if source != "data:,":
+                assert file_of(source).is_file(), (name, source)
+                assert site in file_of(source).parents, (name, source)  # the site holds it
         for clip in page.clips:
             assert clip["error"] is None, (name, clip["src"])
             length = clip["samples"] / clip["rate"]
@@ -277,7 +292,12 @@ def test_the_sound_analysis_page_plays_each_class_clips(pages, sounds):
 
 
 @pytest.mark.parametrize(
-    "name", ["runs/tiny/Frostbite/aep/seed0/index.html", "sounds/frostbite-sounds/index.html"]
+    "name",
+    [
+        "runs/tiny/Frostbite/aep/seed0/index.html",
+        "sounds/frostbite-sounds/index.html",
+        "games/tiny/Frostbite/index.html",
+    ],
 )
 def test_each_class_has_one_player_of_its_clips_strung_together(pages, name):
     """One joined player per class, in its row: as the browser decodes it, the class's clips
@@ -476,13 +496,70 @@ def test_the_index_shows_the_markdown_reports_tables_and_numbers(pages, record, 
     markdown = write_report(record, tmp_path / "report.md", finished_only=True).read_text()
     assert (site / "report.md").read_text() == markdown
     tables = markdown_tables(markdown)
-    assert any(re.search(r"\d\.\d+ \[", cell) for row in tables[0] for cell in row)  # intervals
+    assert any(re.search(r"\d\.\d+ \[", c) for t in tables for row in t for c in row)  # intervals
     index = pages["index.html"]
     assert index.tables[: len(tables)] == tables
-    # Then the runs' table, linking each run's page.
-    assert index.tables[len(tables)][1:] == [
+    # Then the games' table and the runs' table, linking each game's and run's page.
+    assert index.tables[len(tables)] == [["sweep", "games"], ["tiny", "Amidar · Frostbite"]]
+    assert index.tables[len(tables) + 1][1:] == [
+        ["tiny", "Amidar", "random", "seed0"],
         ["tiny", "Frostbite", "aep", "seed0 ♪"],
         ["tiny", "Frostbite", "random", "seed0 seed1"],
+    ]
+    for page in ("games/tiny/Amidar", "games/tiny/Frostbite", "runs/tiny/Amidar/random/seed0"):
+        assert (site / page / "index.html").as_uri() in index.links
+
+
+def game_section(markdown: str, env: str) -> str:
+    """The markdown report's section on ``env`` in a record of one sweep: from its heading
+    (``### <env>``) to the next heading at that level or above."""
+    lines = markdown.splitlines()
+    start = lines.index(f"### {env}") + 1
+    end = next(i for i in range(start, len(lines)) if re.match(r"#{1,3} ", lines[i]))
+    return "\n".join(lines[start:end])
+
+
+@pytest.mark.parametrize("env", ["Frostbite", "Amidar"])
+def test_a_game_page_shows_its_arms_curves_tables_and_runs(pages, record, site, env, tmp_path):
+    """Its curves are the report's plots of the game's runs alone, in the sweep's colours (no
+    intrinsic-reward plot where no arm has one: Amidar's random runs); its tables are the
+    report's section on the game, cell for cell; it links each of the game's runs."""
+    page = pages[f"games/tiny/{env}/index.html"]
+    runs = load_runs([record / "tiny"], finished_only=True)
+    game = [run for run in runs if run.config.env == env]
+    kinds = {"curves.png": "auto", "intrinsic.png": "intrinsic"}
+    if env == "Amidar":
+        del kinds["intrinsic.png"]
+    # The page's own images (the others are the run pages' figures of its classes).
+    shown = [file_of(src) for src, _ in page.images if file_of(src).parent == page.path.parent]
+    assert [png.name for png in shown] == list(kinds)
+    for png, kind in zip(shown, kinds.values(), strict=True):
+        drawn = plot_loaded_runs(game, tmp_path / png.name, kind, method_colours(runs))
+        assert np.array_equal(imread(png), imread(drawn)), (env, kind)
+    tables = markdown_tables(game_section((site / "report.md").read_text(), env))
+    assert tables and page.tables[: len(tables)] == tables
+    if env == "Frostbite":  # the scores with their intervals, then AEP against the others
+        assert re.search(r"\d\.\d+ \[", tables[0][2][1]) and tables[0][2][0] == "random"
+        assert tables[1][0][:2] == ["X", "P(aep > X), end [95% CI]"]
+    assert page.tables[len(tables)][0] == ["method", "runs"]
+    run_pages = {site / "runs" / run.path.relative_to(record) / "index.html" for run in game}
+    assert {file_of(link) for link in page.links if "/runs/" in link} == run_pages
+
+
+def test_a_game_page_plays_its_aep_run_classes_from_the_run_page(pages, site):
+    """The game page's players and class figures are the AEP run page's own files, linked: the
+    game pages add only their curves to the site."""
+    game = pages["games/tiny/Frostbite/index.html"]
+    run = pages["runs/tiny/Frostbite/aep/seed0/index.html"]
+    assert game.clips and [c["src"] for c in game.clips] == [c["src"] for c in run.clips]
+    figures = [src for src, _ in run.images if "/classes/" in src]
+    assert figures and [src for src, _ in game.images if "/classes/" in src] == figures
+    assert sorted(p.relative_to(site).as_posix() for p in (site / "games").rglob("*.*")) == [
+        "games/tiny/Amidar/curves.png",
+        "games/tiny/Amidar/index.html",
+        "games/tiny/Frostbite/curves.png",
+        "games/tiny/Frostbite/index.html",
+        "games/tiny/Frostbite/intrinsic.png",
     ]
 
 

@@ -59,8 +59,18 @@ def plot_runs(run_dirs: Sequence[Path], out: Path, kind: str = "auto") -> Path:
     return plot_loaded_runs(load_runs(run_dirs), out, kind)
 
 
-def plot_loaded_runs(runs: Sequence[RunData], out: Path, kind: str = "auto") -> Path:
-    """:func:`plot_runs` on runs already loaded with :func:`~.aggregate.load_runs`."""
+def plot_loaded_runs(
+    runs: Sequence[RunData],
+    out: Path,
+    kind: str = "auto",
+    colours: Mapping[str, str] | None = None,
+) -> Path:
+    """:func:`plot_runs` on runs already loaded with :func:`~.aggregate.load_runs`.
+
+    ``colours``: each method's colour, default :func:`method_colours` of ``runs``; a plot of
+    some of a sweep's runs (the web report's page of one game) passes the sweep's, so that a
+    method has the colour it has in the sweep's plots.
+    """
     if kind not in PLOT_KINDS:
         raise UserError(f"unknown plot kind '{kind}'; use one of {', '.join(PLOT_KINDS)}")
     if kind in EPISODE_CURVES and not any(run.logs(EPISODE_CURVES[kind]) for run in runs):
@@ -70,8 +80,9 @@ def plot_loaded_runs(runs: Sequence[RunData], out: Path, kind: str = "auto") -> 
     groups = group(runs)
     scored_on = score_columns(runs)
     envs = list(dict.fromkeys(env for env, _ in groups))
-    colours = method_colours(runs)
-    methods = list(colours)
+    own = method_colours(runs)
+    methods = list(own)
+    colours = colours or own
 
     columns = min(MAX_COLUMNS, len(envs))
     rows = math.ceil(len(envs) / columns)

@@ -9,7 +9,12 @@ length as 0:00). Everything a page shows is copied into ``OUT``, so the site can
 zipped whole.
 
 - ``index.html``: what ``noisy-agents report DIR --out OUT/report.md`` writes (that markdown,
-  rendered: the same tables, numbers and plots), then a link to every run and sound analysis;
+  rendered: the same tables, numbers and plots), then a link to every game, run and sound
+  analysis;
+- ``games/<sweep>/<env>/index.html``: one game of one sweep: the curves of every arm (the
+  report's plots, of that game alone), the report's own section on the game (its tables, as
+  the index shows them), a link to each of its runs' pages, and the event classes of its AEP
+  runs as their pages show them (linking their pages' copies of the clips and figures);
 - ``runs/<run>/index.html``: one run: its scores, curves (score, intrinsic reward, and for
   AEP's family the phase, the number of event classes and each class's frequency over time),
   its event classes (frames, spectrogram, frequency, players for its example clips, and where
@@ -27,7 +32,7 @@ import os
 import re
 import shutil
 import zipfile
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Collection, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from html import escape
 from pathlib import Path
@@ -54,14 +59,25 @@ from noisy_agents.experiments.aggregate import (
     wall_seconds,
     whole_run_score,
 )
-from noisy_agents.experiments.plots import SCORE_CURVES, Y_LABELS
+from noisy_agents.experiments.plots import (
+    SCORE_CURVES,
+    Y_LABELS,
+    method_colours,
+    plot_loaded_runs,
+)
 from noisy_agents.experiments.report import write_report
-from noisy_agents.experiments.spec import SWEEP_FILE
+from noisy_agents.experiments.spec import SWEEP_FILE, reused_runs, saved_info
 from noisy_agents.runs import is_finished
 
 #: The markdown report inside the site, which ``index.html`` renders.
 REPORT = "report.md"
 INDEX = "index.html"
+#: How the markdown report heads a sweep's section (``## Sweep report: <name>``); its games'
+#: sections are the headings one level below named after a game.
+SWEEP_HEADING = "Sweep report: "
+HEADING = re.compile(r"(#+) (.+)")
+#: A relative link in a page's HTML: a ``src`` or ``href`` with no scheme, anchor or root.
+RELATIVE_LINK = re.compile(r'\b(?:src|href)="(?![a-zA-Z][a-zA-Z0-9+.-]*:|[#/])')
 #: An event class's example clip, as AEP saves them (``events/clips/``).
 CLIP_FILE = re.compile(r"event_(\d+)_(\d+)\.wav")
 #: A metrics column of an event class's frequency in a rollout (AEP logs ``reward/...``).
@@ -94,6 +110,7 @@ audio { height: 2.2em; width: 15em; display: block; margin: 0.2em 0; }
 img.frames { height: 100px; image-rendering: pixelated; margin-right: 0.5em; }
 td img { vertical-align: middle; max-width: none; }
 .figures { white-space: nowrap; }
+p.curves img { margin-right: 1.5em; }
 """
 
 
@@ -139,7 +156,8 @@ def write_site(
     sounds`` output directories ``sounds`` into ``out``; returns ``out/index.html``.
 
     ``metric`` and ``finished_only`` are the report's: the index shows its tables as it
-    writes them (``out/report.md``), and only the runs it counts get a page.
+    writes them (``out/report.md``), and only the runs it counts get a page, and only the games
+    it has a section on.
     """
     for directory in sounds:
         if not (directory / "sounds.md").is_file():
@@ -148,15 +166,21 @@ def write_site(
     with replaced_directory(out, "the web report", INDEX) as staging:
         report = write_report(root, staging / REPORT, metric, finished_only)
         pages = {run.path: _write_run_page(run, _run_slug(run, root), staging) for run in runs}
+        games = _write_game_pages(report.read_text(), runs, pages, root, staging)
         analyses = {
             slug: _write_sounds_page(directory, staging, slug)
             for slug, directory in _unique_slugs(sounds).items()
         }
-        nav = [_link("#runs", "every run's page"), _link(REPORT, "this page as markdown")]
+        nav = [
+            _link("#games", "every game's page"),
+            _link("#runs", "every run's page"),
+            _link(REPORT, "this page as markdown"),
+        ]
         nav += [_link(href, f"sounds: {slug}") for slug, href in analyses.items()]
         body = [
             f"<nav>{' · '.join(nav)}</nav>",
             _render_markdown(report.read_text()),
+            _games_section(games),
             _runs_section(runs, pages, root),
         ]
         (staging / INDEX).write_text(_page(f"Results: {root.resolve().name}", "".join(body)))
@@ -272,33 +296,49 @@ def _run_slug(run: RunData, root: Path) -> str:
     return run.name if relative == "." else relative
 
 
-def _sweep_name(run: RunData, root: Path) -> str:
-    """The name of the sweep directory the run belongs to (the nearest with a sweep file), or
-    ``root``'s."""
+def _sweep_dir(run: RunData, root: Path) -> Path:
+    """The sweep directory the run belongs to (the nearest with a sweep file), or ``root``."""
     root = root.resolve()
     for parent in run.path.resolve().parents:
         if (parent / SWEEP_FILE).is_file():
-            return parent.name
+            return parent
         if parent == root:
             break
-    return root.name
+    return root
 
 
-def _runs_section(runs: Sequence[RunData], pages: Mapping[Path, str], root: Path) -> str:
-    """Per sweep, game and method, a link to each seed's page (♪: it has event clips)."""
+def _run_link(run: RunData, href: str) -> str:
+    """A link to the run's page, named by its seed (♪: it has event clips to hear)."""
+    heard = " ♪" if any((run.path / "events" / "clips").glob("event_*.wav")) else ""
+    finished = "" if is_finished(run.path) else " (unfinished)"
+    return _link(href, f"seed{run.config.seed}{heard}{finished}")
+
+
+def _runs_section(runs: Sequence[RunData], pages: Mapping[Path, RunPage], root: Path) -> str:
+    """Per sweep, game and method, a link to each seed's page."""
     cells: dict[tuple[str, str, str], list[str]] = {}
-    for run in sorted(runs, key=lambda r: (_sweep_name(r, root), *r.key, r.config.seed)):
-        heard = " ♪" if any((run.path / "events" / "clips").glob("event_*.wav")) else ""
-        key = (_sweep_name(run, root), *run.key)
-        finished = "" if is_finished(run.path) else " (unfinished)"
-        label = f"seed{run.config.seed}{heard}{finished}"
-        cells.setdefault(key, []).append(_link(pages[run.path], label))
+    for run in sorted(runs, key=lambda r: (_sweep_dir(r, root).name, *r.key, r.config.seed)):
+        key = (_sweep_dir(run, root).name, *run.key)
+        cells.setdefault(key, []).append(_run_link(run, pages[run.path].href))
     rows = [
         (escape(s), escape(e), escape(m), " ".join(links)) for (s, e, m), links in cells.items()
     ]
     return (
         '<h2 id="runs">Runs</h2>\n<p>Every run the tables count; ♪: its event classes can be '
         "heard.</p>\n" + _table(("sweep", "env", "method", "runs"), rows)
+    )
+
+
+def _games_section(games: Mapping[tuple[str, str], str]) -> str:
+    """Per sweep, a link to each of its games' pages (``games``: their paths, by sweep and
+    env)."""
+    cells: dict[str, list[str]] = {}
+    for (sweep, env), href in games.items():
+        cells.setdefault(sweep, []).append(_link(href, env))
+    return (
+        '<h2 id="games">Games</h2>\n<p>A page per game of each sweep: the curves of every arm, '
+        "the game's tables, its runs, and its AEP runs' event classes to hear.</p>\n"
+        + _table(("sweep", "games"), [(escape(s), " · ".join(links)) for s, links in cells.items()])
     )
 
 
@@ -316,16 +356,27 @@ def _unique_slugs(directories: Sequence[Path]) -> dict[str, Path]:
 
 
 # ------------------------------------------------------------------------------ run pages
-def _write_run_page(run: RunData, slug: str, out: Path) -> str:
-    """``runs/<slug>/index.html`` and what it shows; returns its path relative to ``out``."""
+@dataclass(frozen=True)
+class RunPage:
+    """A run's page, as the pages that link it need it."""
+
+    href: str  #: its path below the site
+    #: its event classes' section (:func:`_events_section`; empty for a run without), whose
+    #: links are relative to the page's folder: a game's page shows it rebased (:func:`_rebased`)
+    events: str
+
+
+def _write_run_page(run: RunData, slug: str, out: Path) -> RunPage:
+    """``runs/<slug>/index.html`` and what it shows."""
     page_dir = out / "runs" / slug
     page_dir.mkdir(parents=True, exist_ok=True)
     _draw_run_curves(run, page_dir / "curves.png")
+    events = _events_section(run, page_dir)
     body = [
         f"<h1>{escape(run.name)}</h1>",
         _run_summary(run),
         '<p><img src="curves.png" alt="learning curves of the run"></p>',
-        _events_section(run, page_dir),
+        f"<h2>Event classes</h2>\n{events}" if events else "",
         "<h2>Config and provenance</h2>",
         "<details><summary><code>config.json</code>: everything needed to rerun</summary>",
         _table(("key", "value"), _config_rows(run.config.to_dict())),
@@ -337,7 +388,7 @@ def _write_run_page(run: RunData, slug: str, out: Path) -> str:
     (page_dir / "index.html").write_text(
         _page(run.name, "\n".join(body), _relative(out / INDEX, page_dir))
     )
-    return f"runs/{slug}/index.html"
+    return RunPage(f"runs/{slug}/index.html", events)
 
 
 def _run_summary(run: RunData) -> str:
@@ -403,7 +454,6 @@ def _events_section(run: RunData, page_dir: Path) -> str:
         "" if frames else _copy_image(run.path / "events" / "gallery.png", page_dir, "gallery")
     )
     return (
-        "<h2>Event classes</h2>\n"
         f"<p>AEP's event classes, with {sources}; frequency: the mean fraction of a rollout's "
         "steps whose clip is of the class, over the rollouts after phase 1.</p>\n"
         + _table(("class", "frequency", "frames and spectrogram", "example clips"), rows)
@@ -569,6 +619,129 @@ def _sound_sources_section(sources: SoundSources | None) -> str:
         ),
     ]
     return "".join(body)
+
+
+# ----------------------------------------------------------------------------- game pages
+def _write_game_pages(
+    report: str,
+    runs: Sequence[RunData],
+    pages: Mapping[Path, RunPage],
+    root: Path,
+    out: Path,
+) -> dict[tuple[str, str], str]:
+    """A page per game of each sweep that the markdown ``report`` has a section on
+    (:func:`_write_game_page`), of the runs it counts: the sweep's own and those it reused from
+    another sweep; returns each page's path below ``out``, by sweep (its directory's name) and
+    env, in the report's order."""
+    own: dict[Path, list[RunData]] = {}
+    for run in runs:
+        own.setdefault(_sweep_dir(run, root), []).append(run)
+    sweeps: dict[str, tuple[Path, list[RunData]]] = {}
+    for sweep, members in own.items():
+        reused = {path.resolve() for path in reused_runs(sweep)}
+        borrowed = [run for run in runs if run.path.resolve() in reused]
+        # The report heads a sweep's section with the name its sweep.json gives.
+        sweeps[str(saved_info(sweep).get("name", sweep.name))] = (sweep, members + borrowed)
+    sections = _game_sections(
+        report, {name: {run.config.env for run in members} for name, (_, members) in sweeps.items()}
+    )
+    hrefs = {}
+    for (name, env), section in sections.items():
+        sweep, members = sweeps[name]
+        hrefs[(sweep.name, env)] = _write_game_page(sweep.name, env, members, section, pages, out)
+    return hrefs
+
+
+def _game_sections(report: str, games: Mapping[str, Collection[str]]) -> dict[tuple[str, str], str]:
+    """Each game's section of the markdown ``report``, without its heading, by the sweep's name
+    as the report gives it and the env: from the game's heading, one level below its sweep's
+    (:data:`SWEEP_HEADING`), to the next heading at that level or above. ``games``: each
+    sweep's envs, which tell its games' headings from its other sections'."""
+    sections: dict[tuple[str, str], list[str]] = {}
+    sweep, level, section = "", 0, None
+    for line in report.splitlines():
+        if heading := HEADING.fullmatch(line):
+            depth, text = len(heading.group(1)), heading.group(2)
+            if text.startswith(SWEEP_HEADING):
+                sweep, level, section = text.removeprefix(SWEEP_HEADING), depth, None
+                continue
+            if depth <= level + 1:
+                section = None
+                if depth == level + 1 and text in games.get(sweep, ()):
+                    section = sections.setdefault((sweep, text), [])
+                    continue
+        if section is not None:
+            section.append(line)
+    return {key: "\n".join(lines).strip() + "\n" for key, lines in sections.items()}
+
+
+def _write_game_page(
+    sweep: str,
+    env: str,
+    runs: Sequence[RunData],
+    section: str,
+    pages: Mapping[Path, RunPage],
+    out: Path,
+) -> str:
+    """``games/<sweep>/<env>/index.html``: the curves of every arm of the game, on its score
+    and (where an arm has one) on the intrinsic reward, drawn as the report draws its curves
+    and in the sweep's colours; the report's ``section`` on the game; a link to each run's
+    page; and the event classes of each of its runs that has them, as the run's page shows
+    them (its clips and figures are the run page's, linked, not copied). ``runs``: the
+    sweep's, all games; returns the page's path relative to ``out``."""
+    slug = f"games/{sweep}/{env.replace('/', '-')}"
+    page_dir = out / slug
+    page_dir.mkdir(parents=True, exist_ok=True)
+    game = [run for run in runs if run.config.env == env]
+    # (file, curve kind, what it shows)
+    plots = [("curves.png", "auto", "score")]
+    if any(np.any(run_series(run, "intrinsic")[1] != 0) for run in game):
+        plots.append(("intrinsic.png", "intrinsic", "intrinsic reward"))
+    figures, colours = [], method_colours(runs)
+    for name, kind, what in plots:
+        plot_loaded_runs(game, page_dir / name, kind, colours)
+        figures.append(f'<img src="{name}" alt="{what} of every arm">')
+    links: dict[str, list[str]] = {}
+    heard = []
+    for run in sorted(game, key=lambda r: (r.config.method, r.config.seed)):
+        page = pages[run.path]
+        href = _relative(out / page.href, page_dir)
+        links.setdefault(run.config.method, []).append(_run_link(run, href))
+        if page.events:
+            folder = _relative((out / page.href).parent, page_dir)
+            heard.append(
+                f"<h3>{_link(href, f'{run.config.method}, seed {run.config.seed}')}</h3>\n"
+                + _rebased(page.events, f"{folder}/")
+            )
+    body = [
+        f"<h1>{escape(sweep)}: {escape(env)}</h1>",
+        "<h2>Curves</h2>",
+        "<p>Every arm of the game: the mean over its seeds with a band of ±1 sample std (none "
+        "where a step has one seed), as the report's learning curves.</p>",
+        f'<p class="figures curves">{"".join(figures)}</p>',
+        "<h2>Scores</h2>",
+        "<p>The report's section on the game (the index's tables, with their numbers).</p>",
+        _render_markdown(section),
+        "<h2>Runs</h2>",
+        _table(("method", "runs"), [(escape(m), " ".join(ls)) for m, ls in links.items()]),
+    ]
+    if heard:
+        body += [
+            "<h2>Event classes</h2>",
+            "<p>The event classes of each of the game's runs that has them (AEP's family), as "
+            "its page shows them.</p>",
+            *heard,
+        ]
+    (page_dir / INDEX).write_text(
+        _page(f"{sweep}: {env}", "\n".join(body), _relative(out / INDEX, page_dir))
+    )
+    return f"{slug}/{INDEX}"
+
+
+def _rebased(html: str, prefix: str) -> str:
+    """``html`` written for a page in one folder, for a page in another: each relative link
+    with ``prefix`` (the way from the other folder to the first) before it."""
+    return RELATIVE_LINK.sub(lambda match: match.group(0) + escape(prefix), html)
 
 
 # -------------------------------------------------------------------------------- figures
