@@ -500,6 +500,10 @@ def test_report_statistics_random_rows_provenance_and_billiard_contacts(tmp_path
            "| all (collisions) |" in billiard  # fmt: skip
     assert "| aep | 7.00 / 3.85 | 1.00 / 1.00 | 2.00 / 2.00 | 3.00 / 3.00 | 4.00 / 4.00 " \
            "| 17.00 / 13.85 |" in billiard  # fmt: skip
+    # ...and each kind's curve over training, for the games that count several kinds.
+    assert "![contacts per episode by kind over training](results-hand-contacts.png)" in hand
+    assert (tmp_path / "out" / "results-hand-contacts.png").stat().st_size > 10_000
+    assert not (tmp_path / "out" / "results-old-contacts.png").exists()
 
     # Provenance: commits, dirty runs, inexact resumes, differing libraries, runs without.
     line = next(line for line in hand.splitlines() if line.startswith("Provenance:"))

@@ -36,8 +36,16 @@ from noisy_agents.runs import (
 #: ``collisions`` (every audible contact, the only count of runs made before the split by kind);
 #: other games score the extrinsic return.
 SCORE_COLUMNS = ("agent_object_contacts", "collisions", "extrinsic_return")
-#: Curve kinds of per-episode counters -> the ``episodes.csv`` column they average.
-EPISODE_CURVES = {"agent-object": "agent_object_contacts", "collisions": "collisions"}
+#: Curve kinds of per-episode counters -> the ``episodes.csv`` column they average: Billiard's
+#: contacts of each kind, and all of them.
+EPISODE_CURVES = {
+    "agent-object": "agent_object_contacts",
+    "object-object": "object_object_contacts",
+    "agent-cushion": "agent_cushion_contacts",
+    "object-cushion": "object_cushion_contacts",
+    "felt": "felt_contacts",
+    "collisions": "collisions",
+}
 CURVE_KINDS = ("return", "intrinsic", *EPISODE_CURVES)
 METRICS = ("mean", "max")
 #: The last this fraction of a run's episodes make its final score (metric mean).
@@ -174,9 +182,9 @@ def run_series(run: RunData, kind: str) -> tuple[np.ndarray, np.ndarray]:
     """``(global_step, value)`` of one run for curve ``kind``, without NaN values.
 
     ``return``: ``extrinsic_return_mean`` (the trainer's mean of the last 20 episodes);
-    ``intrinsic``: ``intrinsic_reward_mean``; ``agent-object``, ``collisions``: agent-object
-    contacts or all collisions per episode (Billiard), a moving average over
-    :data:`COUNTER_WINDOW` episodes.
+    ``intrinsic``: ``intrinsic_reward_mean``; :data:`EPISODE_CURVES` (``agent-object``...,
+    ``collisions``): Billiard's contacts of that kind, or all of them, per episode, a moving
+    average over :data:`COUNTER_WINDOW` episodes.
     """
     if kind == "return":
         x, y = _column(run.metrics, "global_step"), _column(run.metrics, "extrinsic_return_mean")

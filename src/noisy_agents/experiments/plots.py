@@ -37,7 +37,7 @@ PLOT_KINDS = (*CURVE_KINDS, "auto")
 Y_LABELS = {
     "return": "extrinsic return",
     "intrinsic": "intrinsic reward",
-    "agent-object": "agent-object contacts / episode",
+    **{kind: f"{kind} contacts / episode" for kind in EPISODE_CURVES},
     "collisions": "collisions / episode",
 }
 #: The curve ``auto`` draws for a game scored on each of ``aggregate.SCORE_COLUMNS``.
@@ -112,6 +112,50 @@ def plot_loaded_runs(
     # About three legend entries fit under each panel's width.
     legend_columns = min(len(methods), 3 * columns)
     figure.legend(handles=handles, loc="outside lower center", ncol=legend_columns)
+    with replaced_file(out) as partial:
+        figure.savefig(partial, dpi=120)
+    return out
+
+
+def plot_counter_curves(
+    runs: Sequence[RunData], out: Path, colours: Mapping[str, str] | None = None
+) -> Path | None:
+    """Each per-episode counter of :data:`~.aggregate.EPISODE_CURVES` over agent steps, one
+    panel per counter and one row per game that logs several (Billiard's contacts by kind),
+    mean over seeds with a ±1 sample-std band: whether a method turns from one kind of contact
+    to another as it trains. ``None`` (no file) when no game logs several."""
+    groups = group(runs)
+    rows = {}
+    for env in dict.fromkeys(env for env, _ in groups):
+        members = [run for run in runs if run.config.env == env]
+        logged = [
+            kind for kind, column in EPISODE_CURVES.items() if all(r.logs(column) for r in members)
+        ]
+        if len(logged) > 1:
+            rows[env] = logged
+    if not rows:
+        return None
+    colours = colours or method_colours(runs)
+    columns = max(len(kinds) for kinds in rows.values())
+    figure = Figure(figsize=(3.0 * columns, 2.6 * len(rows) + 0.7), layout="constrained")
+    axes = figure.subplots(len(rows), columns, squeeze=False)
+    for row, (env, kinds) in zip(axes, rows.items(), strict=True):
+        for ax, kind in zip(row, kinds, strict=False):
+            for method, colour in colours.items():
+                if (env, method) in groups:
+                    _draw(
+                        ax, mean_curve([run_series(r, kind) for r in groups[(env, method)]]), colour
+                    )
+            ax.set_title(f"{env}: {kind}")
+            ax.set_ylabel(Y_LABELS[kind])
+            ax.set_xlabel("agent steps")
+            ax.xaxis.set_major_formatter(EngFormatter(sep=""))
+            ax.grid(alpha=0.3)
+        for ax in row[len(kinds) :]:
+            ax.set_visible(False)
+    shown = [m for m in colours if any((env, m) in groups for env in rows)]
+    handles = [Line2D([], [], color=colours[m], linewidth=2, label=m) for m in shown]
+    figure.legend(handles=handles, loc="outside lower center", ncol=min(len(shown), 6))
     with replaced_file(out) as partial:
         figure.savefig(partial, dpi=120)
     return out

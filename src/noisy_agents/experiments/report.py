@@ -21,6 +21,7 @@ from noisy_agents.atomic import replaced_file
 from noisy_agents.errors import UserError
 from noisy_agents.experiments.aggregate import (
     CORRUPT,
+    COUNTER_WINDOW,
     FINAL_FRACTION,
     METRICS,
     RunData,
@@ -37,6 +38,7 @@ from noisy_agents.experiments.aggregate import (
 from noisy_agents.experiments.claims import claims_section
 from noisy_agents.experiments.plots import (
     method_colours,
+    plot_counter_curves,
     plot_intervals,
     plot_loaded_runs,
     plot_profiles,
@@ -245,6 +247,7 @@ def _sweep_section(
     runs, games, end, info = sweep.runs, sweep.games, sweep.end, sweep.info
     curves = plot_loaded_runs(runs, out.with_name(f"{plot_stem}-curves.png"), "auto")
     intrinsic = plot_loaded_runs(runs, out.with_name(f"{plot_stem}-intrinsic.png"), "intrinsic")
+    counters = plot_counter_curves(runs, out.with_name(f"{plot_stem}-contacts.png"))
     how = (
         f"the mean over the episodes that ended in the last {FINAL_FRACTION:.0%} of its agent "
         "steps (the primary score)"
@@ -300,6 +303,14 @@ def _sweep_section(
         f"![intrinsic reward per step: mean ± sample std over seeds]({intrinsic.name})",
         "",
     ]
+    if counters is not None:
+        lines += [
+            "Contacts per episode of each kind over training (moving average of "
+            f"{COUNTER_WINDOW} episodes; mean ± sample std over seeds):",
+            "",
+            f"![contacts per episode by kind over training]({counters.name})",
+            "",
+        ]
     return lines
 
 
