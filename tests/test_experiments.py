@@ -15,7 +15,7 @@ import pytest
 import scipy.stats
 import yaml
 
-from noisy_agents.agent.trainer import Trainer
+from noisy_agents.agent.sinks import TrainingLog
 from noisy_agents.config import TrainConfig
 from noisy_agents.errors import UserError
 from noisy_agents.experiments import list_presets, load_sweep
@@ -157,20 +157,20 @@ def test_unreadable_sweep_files(tmp_path):
 def test_failed_run_resumes_from_its_checkpoint_then_is_skipped(tmp_path, monkeypatch):
     config = TrainConfig(env="Pong", method="ppo", torch_threads=1, **TINY)
     run_dir = tmp_path / "Pong/ppo/seed0"
-    log = Trainer._log
+    log = TrainingLog.update
 
-    def crash_at_update_3(self, *args):
-        if self.update == 3:
+    def crash_at_update_3(self, row, global_step):  # after update 3's PPO, before its checkpoint
+        if row["update"] == 3:
             raise RuntimeError("simulated crash")
-        log(self, *args)
+        log(self, row, global_step)
 
-    monkeypatch.setattr(Trainer, "_log", crash_at_update_3)
+    monkeypatch.setattr(TrainingLog, "update", crash_at_update_3)
     failed = train_run("r", config, run_dir)
     assert failed.status == "failed" and "simulated crash" in failed.error
     assert "simulated crash" in (run_dir / ERROR_FILE).read_text()
     assert RunDirectory.open(run_dir).load_checkpoint()["update"] == 2
 
-    monkeypatch.setattr(Trainer, "_log", log)
+    monkeypatch.setattr(TrainingLog, "update", log)
     resumed = train_run("r", config, run_dir)
     assert (resumed.status, resumed.global_step) == ("done", 256)
     updates = [int(row["update"]) for row in RunDirectory(run_dir).metrics_log().rows()]
