@@ -614,4 +614,5 @@ def test_billiard_and_doom_pages_play_at_their_own_sample_rates(browser, tmp_pat
         assert page.problems == [] and page.clips
         for clip in page.clips:
             assert clip["error"] is None and clip["rate"] == rate
+        for clip in single_clips(page):  # the joined players' length is tested above
             assert abs(clip["duration"] - samples / rate) <= 1 / rate
