@@ -8,9 +8,11 @@ logs: ../record-logs
 max_parallel: 2            # two runs at a time on the 2-core machines
 cpus_per_run: 1            # and one torch thread each
 steps:
+  # The ablations first: 12 runs (about an hour) close the statistics issue's record, before
+  # wave 1's remaining ~90 runs; wave 1's runs begun resume from their checkpoints.
+  - sweep: cpu-ablations   # sound-regression, sound-novelty, aep-random-collection to 5 seeds
   - sweep: cpu-atari20     # wave 1 of the 20 games (Frostbite, Amidar, Asteroids: cpu-100k's)
     methods: [aep, rnd, random]
-  - sweep: cpu-ablations   # sound-regression, sound-novelty, aep-random-collection to 5 seeds
   - sweep: cpu-atari20     # wave 2: See, Hear, Explore's audio-visual
     methods: [audio-visual]
   - sweep: cpu-hard-pilot  # section 4.2's pilot (#41): the round runs it after the waves
