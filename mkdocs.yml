@@ -30,6 +30,7 @@ nav:
   - API reference:
       - Environments: api/envs.md
       - Audio: api/audio.md
+      - The intrinsic side: api/intrinsic.md
       - Rewards: api/rewards.md
       - Agent: api/agent.md
       - Runs and config: api/runs.md

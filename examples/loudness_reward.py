@@ -15,8 +15,14 @@ from torch import nn
 from torch.nn import functional as F
 
 from noisy_agents.nn import ConvEncoder
-from noisy_agents.rewards import EnvSpec, IntrinsicReward, Transitions, register
-from noisy_agents.rewards.options import RewardOptions, option
+from noisy_agents.rewards import (
+    EnvSpec,
+    IntrinsicReward,
+    RewardOptions,
+    Transitions,
+    option,
+    register,
+)
 
 
 @dataclass(frozen=True)

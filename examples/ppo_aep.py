@@ -24,9 +24,9 @@ from torch import nn
 from torch.distributions import Categorical
 
 from noisy_agents.envs import env_seeds, make
+from noisy_agents.intrinsic.pipeline import IntrinsicRewardPipeline, require_policy_learning
+from noisy_agents.intrinsic.recorder import TransitionRecorder, concatenate
 from noisy_agents.rewards import EnvSpec, make_reward
-from noisy_agents.rewards.pipeline import IntrinsicRewardPipeline, require_policy_learning
-from noisy_agents.rewards.recorder import TransitionRecorder, concatenate
 
 
 @dataclass

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from noisy_agents.rewards.sound_targets import write_heard_frames
+from noisy_agents.rewards.aep.targets import write_heard_frames
 
 ROOT = Path(__file__).resolve().parents[1]
 QUEUE = ROOT / "experiments" / "record-queue.yaml"

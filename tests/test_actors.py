@@ -8,8 +8,8 @@ import pytest
 import torch
 
 from noisy_agents.agent.networks import ActorCritic, PolicyActor
+from noisy_agents.intrinsic.actors import UniformActor
 from noisy_agents.nn import train_minibatches
-from noisy_agents.rewards.actors import UniformActor
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 

@@ -26,8 +26,8 @@ from noisy_agents.rewards import (
     random_transitions,
     reward_options,
 )
-from noisy_agents.rewards.aep import COLLECT, PREDICT, AEPFamily, AEPOptions, DeafPhaseError
-from noisy_agents.rewards.sound_clusters import Collector
+from noisy_agents.rewards.aep.clusters import Collector
+from noisy_agents.rewards.aep.method import COLLECT, PREDICT, AEPFamily, AEPOptions, DeafPhaseError
 from noisy_agents.runs import RunDirectory
 
 CPU = torch.device("cpu")

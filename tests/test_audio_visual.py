@@ -11,7 +11,7 @@ from test_aep import SPEC, action_sounds
 
 from noisy_agents.audio import PeakSpectrum
 from noisy_agents.rewards import Transitions, make_reward, random_transitions
-from noisy_agents.rewards.audio_visual import PROBABILITY_RANGE, other_rows
+from noisy_agents.rewards.baselines.audio_visual import PROBABILITY_RANGE, other_rows
 
 CPU = torch.device("cpu")
 SMALL = {"init_steps": 128, "feature_dim": 64, "hidden_dim": 64, "learning_rate": 1e-3}

@@ -1,4 +1,4 @@
-"""The protocol every registered intrinsic reward keeps (rewards/base.py), checked on a tiny
+"""The protocol every registered intrinsic reward keeps (intrinsic/protocol.py), checked on a tiny
 batch of real Pong steps, and the Gymnasium ids of the package's envs (envs/registration.py).
 
 Fast: every method at small option values, a 32-step batch, no training loop."""
@@ -19,8 +19,8 @@ from rollouts import TINY_AEP
 
 from noisy_agents.envs import DOOM_SCENARIOS, PAPER_GAMES, make_single_env, resolve_env_name
 from noisy_agents.envs.registration import ENTRY_POINT, registered_names
+from noisy_agents.intrinsic.pipeline import require_policy_learning
 from noisy_agents.rewards import REWARDS, EnvSpec, Transitions, make_reward, random_transitions
-from noisy_agents.rewards.pipeline import require_policy_learning
 
 #: Small values for every option that sizes a method's models or budgets; each method takes the
 #: ones it has. ``init_steps`` is one batch (below), so a warm-up is one rollout.

@@ -16,8 +16,8 @@ from noisy_agents.agent.trainer import Trainer
 from noisy_agents.config import TrainConfig
 from noisy_agents.envs import env_seeds
 from noisy_agents.rewards import REWARDS, Transitions, make_reward, random_transitions, register
-from noisy_agents.rewards.aep import PREDICT
-from noisy_agents.rewards.prediction import WARMUP_STEPS
+from noisy_agents.rewards.aep.method import PREDICT
+from noisy_agents.rewards.baselines.prediction import WARMUP_STEPS
 from noisy_agents.rewards.registry import reward_options
 from noisy_agents.runs import RunDirectory
 

@@ -18,9 +18,9 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 from noisy_agents.envs import make
 from noisy_agents.integrations.sb3 import HearingVecEnv, IntrinsicRewardCallback
 from noisy_agents.integrations.vector import IntrinsicRewardVectorWrapper
+from noisy_agents.intrinsic.pipeline import IntrinsicRewardPipeline
 from noisy_agents.rewards import REWARDS, EnvSpec, Transitions, make_reward
-from noisy_agents.rewards.aep import PREDICT
-from noisy_agents.rewards.pipeline import IntrinsicRewardPipeline
+from noisy_agents.rewards.aep.method import PREDICT
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -66,7 +66,7 @@ OWN_SOURCE = textwrap.dedent(
     import torch
 
     from noisy_agents.rewards import IntrinsicReward
-    from noisy_agents.rewards.options import RewardOptions, option
+    from noisy_agents.intrinsic.options import RewardOptions, option
 
 
     @dataclass(frozen=True)

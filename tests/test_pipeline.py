@@ -17,11 +17,11 @@ from noisy_agents.agent.rollout import Rollout
 from noisy_agents.envs import make
 from noisy_agents.integrations.sb3 import HearingVecEnv, IntrinsicRewardCallback
 from noisy_agents.integrations.vector import IntrinsicRewardVectorWrapper
+from noisy_agents.intrinsic.normalization import IntrinsicRewardNormalizer
+from noisy_agents.intrinsic.pipeline import IntrinsicRewardPipeline, clip_extrinsic, combine
+from noisy_agents.intrinsic.recorder import TransitionRecorder
 from noisy_agents.rewards import EnvSpec, make_reward
-from noisy_agents.rewards.aep import PREDICT
-from noisy_agents.rewards.normalization import IntrinsicRewardNormalizer
-from noisy_agents.rewards.pipeline import IntrinsicRewardPipeline, clip_extrinsic, combine
-from noisy_agents.rewards.recorder import TransitionRecorder
+from noisy_agents.rewards.aep.method import PREDICT
 
 GAME, NUM_ENVS, STEPS, ROLLOUTS, SEED, GAMMA = "Frostbite", 2, 16, 3, 0, 0.99
 #: Episodes end on the time limit inside the second and third rollouts.

@@ -15,10 +15,10 @@ from rollouts import TINY_AEP, TinyHearingEnv, tiny_config, train
 from noisy_agents.envs import make, make_single_env
 from noisy_agents.envs.physics import ObjectVisitor
 from noisy_agents.experiments.report import COUNTER_NAMES, write_report
+from noisy_agents.intrinsic.recorder import TransitionRecorder, concatenate
 from noisy_agents.rewards import EnvSpec, Transitions, make_reward
-from noisy_agents.rewards.recorder import TransitionRecorder, concatenate
-from noisy_agents.rewards.sound_clusters import OnlineSoundClusters
-from noisy_agents.rewards.sound_sources import NO_SOURCE, tally
+from noisy_agents.rewards.aep.clusters import OnlineSoundClusters
+from noisy_agents.rewards.aep.sources import NO_SOURCE, tally
 
 CPU = torch.device("cpu")
 PHASE_ONE, PHASE_TWO = 256, 128

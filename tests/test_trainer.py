@@ -24,9 +24,9 @@ from noisy_agents.cli import main
 from noisy_agents.config import TrainConfig
 from noisy_agents.envs import make
 from noisy_agents.errors import UserError
+from noisy_agents.intrinsic.normalization import IntrinsicRewardNormalizer
 from noisy_agents.nn import FloatFrames
 from noisy_agents.rewards import REWARDS, register
-from noisy_agents.rewards.normalization import IntrinsicRewardNormalizer
 from noisy_agents.runs import RunDirectory
 
 
@@ -664,7 +664,7 @@ def test_aep_phase_one_ends_early_when_clusters_stop_growing():
     from test_aep import SPEC, synthetic_batch
 
     from noisy_agents.rewards import make_reward
-    from noisy_agents.rewards.aep import PREDICT
+    from noisy_agents.rewards.aep.method import PREDICT
 
     aep = make_reward("aep", SPEC, torch.device("cpu"), patience_steps=200, encoder_dim=32)
     rng = np.random.default_rng(0)

@@ -12,8 +12,8 @@ from noisy_agents.agent.networks import ActorCritic, PolicyActor
 from noisy_agents.agent.setup import make_policy
 from noisy_agents.envs import make_single_env
 from noisy_agents.errors import UserError
+from noisy_agents.intrinsic.actors import Actor, UniformActor
 from noisy_agents.rewards import reward_class
-from noisy_agents.rewards.actors import Actor, UniformActor
 from noisy_agents.runs import RunDirectory
 
 

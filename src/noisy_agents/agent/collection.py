@@ -1,8 +1,8 @@
 """Collecting a rollout: the policy (or uniform random actions) steps the envs ``T`` times.
 
 The policy acts as a :class:`~noisy_agents.agent.networks.PolicyActor`, uniform actions come
-from a :class:`~noisy_agents.rewards.actors.UniformActor`. Steps are recorded by the same
-:class:`~noisy_agents.rewards.recorder.TransitionRecorder` that every loop feeding a reward
+from a :class:`~noisy_agents.intrinsic.actors.UniformActor`. Steps are recorded by the same
+:class:`~noisy_agents.intrinsic.recorder.TransitionRecorder` that every loop feeding a reward
 module uses, into the trainer's preallocated :class:`Rollout`.
 """
 
@@ -16,8 +16,8 @@ from gymnasium.vector import VectorEnv
 
 from noisy_agents.agent.networks import ActorCritic, PolicyActor
 from noisy_agents.agent.rollout import Rollout
-from noisy_agents.rewards.actors import Actor, UniformActor
-from noisy_agents.rewards.recorder import TransitionRecorder
+from noisy_agents.intrinsic.actors import Actor, UniformActor
+from noisy_agents.intrinsic.recorder import TransitionRecorder
 
 
 class RolloutCollector:

@@ -1,5 +1,5 @@
 """The policy: Nature-CNN torso, a categorical actor and one value head per reward stream;
-:class:`PolicyActor`, the policy as the :class:`~noisy_agents.rewards.actors.Actor` that
+:class:`PolicyActor`, the policy as the :class:`~noisy_agents.intrinsic.actors.Actor` that
 training, ``evaluate`` and ``sounds`` act through."""
 
 from __future__ import annotations
@@ -8,8 +8,8 @@ import torch
 from torch import nn
 from torch.distributions import Categorical
 
+from noisy_agents.intrinsic.actors import ActorOutput
 from noisy_agents.nn import PRECISIONS, autocast, conv_input, orthogonal_init_
-from noisy_agents.rewards.actors import ActorOutput
 
 
 class ActorCritic(nn.Module):

@@ -6,7 +6,7 @@ from dataclasses import dataclass, fields
 
 import torch
 
-from noisy_agents.rewards import Transitions
+from noisy_agents.intrinsic.protocol import Transitions
 
 
 @dataclass

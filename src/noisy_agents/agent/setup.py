@@ -30,9 +30,10 @@ from noisy_agents.allocator import keep_freed_memory
 from noisy_agents.config import TrainConfig
 from noisy_agents.envs import available_cores, make, make_single_env
 from noisy_agents.errors import UserError
+from noisy_agents.intrinsic.pipeline import IntrinsicRewardPipeline
+from noisy_agents.intrinsic.protocol import EnvSpec
 from noisy_agents.nn import select_device
-from noisy_agents.rewards import EnvSpec, make_reward, reward_class
-from noisy_agents.rewards.pipeline import IntrinsicRewardPipeline
+from noisy_agents.rewards import make_reward, reward_class
 from noisy_agents.runs import RunDirectory
 
 

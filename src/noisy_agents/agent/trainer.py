@@ -4,7 +4,7 @@ Read top to bottom, as CleanRL's ``ppo_atari.py``; every hyper-parameter is in `
 Collecting is ``agent/collection.py``; what a checkpoint holds besides the models (RNGs, env
 replay) is ``agent/checkpoint.py``; what is done around the reward module (warm-up,
 normalisation, its restart at a reward-stage change) is the
-:class:`~noisy_agents.rewards.pipeline.IntrinsicRewardPipeline` that the SB3 callback and the
+:class:`~noisy_agents.intrinsic.pipeline.IntrinsicRewardPipeline` that the SB3 callback and the
 vector wrapper use too.
 
 Before step 0 the reward module gets the random-action rollouts it asks for (a baseline's
@@ -37,10 +37,10 @@ from noisy_agents.agent.setup import build_training
 from noisy_agents.agent.sinks import Progress, TrainingLog
 from noisy_agents.config import TrainConfig
 from noisy_agents.errors import UserError
+from noisy_agents.intrinsic.pipeline import NonFiniteError, clip_extrinsic
+from noisy_agents.intrinsic.protocol import Transitions
 from noisy_agents.nn import FRAME_DTYPES
 from noisy_agents.provenance import resume_record, run_provenance
-from noisy_agents.rewards import Transitions
-from noisy_agents.rewards.pipeline import NonFiniteError, clip_extrinsic
 from noisy_agents.runs import RunDirectory
 
 

@@ -44,11 +44,11 @@ from noisy_agents.audio.wav import write_wav  # noqa: E402
 from noisy_agents.envs import make  # noqa: E402
 from noisy_agents.errors import UserError  # noqa: E402
 from noisy_agents.gallery import draw_gallery  # noqa: E402
-from noisy_agents.rewards.actors import Actor, UniformActor  # noqa: E402
-from noisy_agents.rewards.aep import AEPOptions  # noqa: E402
-from noisy_agents.rewards.recorder import TransitionRecorder  # noqa: E402
-from noisy_agents.rewards.sound_clusters import OnlineSoundClusters  # noqa: E402
-from noisy_agents.rewards.sound_targets import CLIPS_PER_EVENT, event_classes  # noqa: E402
+from noisy_agents.intrinsic.actors import Actor, UniformActor  # noqa: E402
+from noisy_agents.intrinsic.recorder import TransitionRecorder  # noqa: E402
+from noisy_agents.rewards.aep.clusters import OnlineSoundClusters  # noqa: E402
+from noisy_agents.rewards.aep.method import AEPOptions  # noqa: E402
+from noisy_agents.rewards.aep.targets import CLIPS_PER_EVENT, event_classes  # noqa: E402
 
 #: The texture features' level gate (``SoundTextures.gate_db``): quieter clips count as silence.
 GATE_DB = -45.0

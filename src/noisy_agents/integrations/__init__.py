@@ -9,7 +9,7 @@
 
 The SB3 callback and the wrapper take the trainer's ``extrinsic`` flag with its meaning
 (default ``False``: optimise the intrinsic reward alone, as ``noisy-agents train`` without
-``--extrinsic``) and mix the rewards with :func:`~noisy_agents.rewards.pipeline.combine`.
+``--extrinsic``) and mix the rewards with :func:`~noisy_agents.intrinsic.pipeline.combine`.
 
 Nothing here is imported by ``noisy_agents`` itself: SB3 stays optional.
 """

@@ -14,13 +14,13 @@ The policy sees the image only, as in our trainer (the paper's agents act on wha
 learn from what they hear): :class:`HearingVecEnv` observes ``image``, passes each step's clip
 in ``info["sound"]``, and records the steps as the reward modules take them. At each rollout's
 end :class:`IntrinsicRewardCallback` scores and normalises the rollout and trains the module on
-it, through the same :class:`~noisy_agents.rewards.pipeline.IntrinsicRewardPipeline` as our
+it, through the same :class:`~noisy_agents.intrinsic.pipeline.IntrinsicRewardPipeline` as our
 trainer (warm-up before SB3's first step, never in ``num_timesteps``; the same raw and
 normalised rewards: ``tests/test_pipeline.py``), writes them into the buffer's rewards and
 recomputes SB3's returns and advantages.
 
 The one difference from our trainer, by SB3's design: one value head, so the buffer holds one
-reward, :func:`~noisy_agents.rewards.pipeline.combine`'s: the intrinsic reward alone (the
+reward, :func:`~noisy_agents.intrinsic.pipeline.combine`'s: the intrinsic reward alone (the
 default, ``extrinsic=False``; returns made non-episodic by ignoring episode starts) or, with
 ``extrinsic=True``, added to the clipped extrinsic reward in one episodic stream (ours: two
 heads, the intrinsic one non-episodic).
@@ -40,15 +40,16 @@ from typing_extensions import override
 
 from noisy_agents.envs import make
 from noisy_agents.integrations import extrinsic_flag
-from noisy_agents.rewards import EnvSpec, IntrinsicReward, Transitions, make_reward
-from noisy_agents.rewards.pipeline import (
+from noisy_agents.intrinsic.pipeline import (
     IntrinsicRewardPipeline,
     clip_extrinsic,
     combine,
     logged_scalars,
     require_policy_learning,
 )
-from noisy_agents.rewards.recorder import TransitionRecorder, concatenate
+from noisy_agents.intrinsic.protocol import EnvSpec, IntrinsicReward, Transitions
+from noisy_agents.intrinsic.recorder import TransitionRecorder, concatenate
+from noisy_agents.rewards import make_reward
 
 
 class HearingVecEnv(VecEnv):
@@ -195,7 +196,7 @@ class IntrinsicRewardCallback(BaseCallback):
         extrinsic: also optimise the extrinsic reward, clipped (the trainer's ``--extrinsic``);
             ``False``, the default, optimises the intrinsic reward alone (the paper's Figure 3
             setting). The buffer's rewards become
-            :func:`~noisy_agents.rewards.pipeline.combine`'s.
+            :func:`~noisy_agents.intrinsic.pipeline.combine`'s.
         int_coef: weight of the normalised intrinsic reward.
         seed: the module's seed.
         reward_options: the method's options, as ``--reward-option`` takes them.
@@ -205,8 +206,8 @@ class IntrinsicRewardCallback(BaseCallback):
     The module's scalars go to SB3's logger (and so to TensorBoard) under the trainer's names:
     ``intrinsic_reward_mean`` (the raw reward), the module's state (AEP's ``phase``,
     ``n_events``) and its losses as ``reward/<name>``
-    (:func:`~noisy_agents.rewards.pipeline.logged_scalars`). :meth:`save` and :meth:`load` keep
-    the pipeline's :meth:`~noisy_agents.rewards.pipeline.IntrinsicRewardPipeline.state_dict`
+    (:func:`~noisy_agents.intrinsic.pipeline.logged_scalars`). :meth:`save` and :meth:`load` keep
+    the pipeline's :meth:`~noisy_agents.intrinsic.pipeline.IntrinsicRewardPipeline.state_dict`
     (the module and the normaliser) next to the model.
     """
 
@@ -296,7 +297,7 @@ class IntrinsicRewardCallback(BaseCallback):
     # ------------------------------------------------------------------- checkpoints
     def state_dict(self) -> dict[str, Any]:
         """The pipeline's state, as
-        :meth:`~noisy_agents.rewards.pipeline.IntrinsicRewardPipeline.state_dict` gives it."""
+        :meth:`~noisy_agents.intrinsic.pipeline.IntrinsicRewardPipeline.state_dict` gives it."""
         return self.rewards.state_dict()
 
     def save(self, path: str | Path) -> Path:

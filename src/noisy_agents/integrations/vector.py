@@ -10,14 +10,15 @@ from gymnasium.vector import VectorEnv, VectorWrapper
 from typing_extensions import override
 
 from noisy_agents.integrations import extrinsic_flag
-from noisy_agents.rewards import EnvSpec, IntrinsicReward, Transitions, make_reward
-from noisy_agents.rewards.pipeline import (
+from noisy_agents.intrinsic.pipeline import (
     IntrinsicRewardPipeline,
     combine,
     logged_scalars,
     require_policy_learning,
 )
-from noisy_agents.rewards.recorder import TransitionRecorder, concatenate
+from noisy_agents.intrinsic.protocol import EnvSpec, IntrinsicReward, Transitions
+from noisy_agents.intrinsic.recorder import TransitionRecorder, concatenate
+from noisy_agents.rewards import make_reward
 
 
 class IntrinsicRewardVectorWrapper(VectorWrapper):
@@ -28,16 +29,16 @@ class IntrinsicRewardVectorWrapper(VectorWrapper):
     Every step the module scores the step's transitions; every ``learn_every`` steps it trains
     on the transitions since its last update. Warm-up, normalisation and its restart when the
     module's reward changes kind are our trainer's
-    (:class:`~noisy_agents.rewards.pipeline.IntrinsicRewardPipeline`; the first :meth:`reset`
+    (:class:`~noisy_agents.intrinsic.pipeline.IntrinsicRewardPipeline`; the first :meth:`reset`
     runs the warm-up, ``learn_every`` steps a rollout, before the caller's first step, then
     resets the envs with the seeds ``make(env, num_envs, seed)`` gives them, as our trainer
     does, so that the caller's episodes start where they would without a warm-up).
     ``info["intrinsic_reward"]`` holds the normalised rewards, and the returned reward is
-    :func:`~noisy_agents.rewards.pipeline.combine`'s: ``int_coef`` times them, plus, with
+    :func:`~noisy_agents.intrinsic.pipeline.combine`'s: ``int_coef`` times them, plus, with
     ``extrinsic`` (the trainer's flag and meaning; default ``False``, the intrinsic reward
     alone), the clipped extrinsic reward. ``info["intrinsic_metrics"]``, on the steps it
     learned, holds the module's state and losses under the trainer's names (``phase``,
-    ``reward/<loss>``: :func:`~noisy_agents.rewards.pipeline.logged_scalars`). To save the
+    ``reward/<loss>``: :func:`~noisy_agents.intrinsic.pipeline.logged_scalars`). To save the
     module and its normaliser, keep the ``rewards`` pipeline's ``state_dict()``, the format
     every loop saves (the steps scored since the last update are not in it).
     ``intrinsic_only`` is deprecated, the opposite of ``extrinsic`` (warns; goes in the next

@@ -1,7 +1,7 @@
 """How the reward modules train their networks: epochs of minibatch steps of one optimiser.
 
-Every module that learns from a rollout (the baselines of ``rewards/prediction.py``, AEP's
-phase-2 network in ``rewards/sound_targets.py``) runs the same loop through
+Every module that learns from a rollout (the baselines of ``rewards/baselines/prediction.py``, AEP's
+phase-2 network in ``rewards/aep/targets.py``) runs the same loop through
 :func:`train_minibatches`; each keeps its own optimiser, its own minibatches and its own losses.
 """
 

@@ -21,7 +21,7 @@ from typing import Any, TypeVar
 import torch
 
 from noisy_agents.errors import UserError
-from noisy_agents.rewards.base import (
+from noisy_agents.intrinsic.protocol import (
     EnvSpec,
     IntrinsicReward,
     NoIntrinsicReward,

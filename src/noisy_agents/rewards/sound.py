@@ -6,7 +6,7 @@ from typing import Any
 
 import torch
 
-from noisy_agents.rewards.base import EnvSpec, Transitions
+from noisy_agents.intrinsic.protocol import EnvSpec, Transitions
 
 #: The clips of a transition: what its step produced, or what arrived with its observation.
 SOUND_CLIPS = ("sounds", "observation_sounds")

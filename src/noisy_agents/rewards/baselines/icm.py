@@ -6,9 +6,9 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from noisy_agents.intrinsic.protocol import Transitions
 from noisy_agents.nn import glorot_init_
-from noisy_agents.rewards.base import Transitions
-from noisy_agents.rewards.feature_dynamics import FeatureDynamicsReward
+from noisy_agents.rewards.baselines.feature_dynamics import FeatureDynamicsReward
 from noisy_agents.rewards.registry import register
 
 
@@ -20,8 +20,8 @@ class ICM(FeatureDynamicsReward):
     actions``) trained with cross-entropy on ``a_t``; the forward model sees those features with
     their gradient stopped, so only the inverse loss shapes them (large-scale curiosity's
     ``feat_learning=idf``). Reward: squared forward error, mean over features. Options:
-    :class:`~noisy_agents.rewards.feature_dynamics.FeatureOptions` (large-scale curiosity's
-    defaults).
+    :class:`~noisy_agents.rewards.baselines.feature_dynamics.FeatureOptions` (large-scale
+    curiosity's defaults).
     """
 
     learns_features = True

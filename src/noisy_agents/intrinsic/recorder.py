@@ -1,4 +1,4 @@
-"""Turning a vector env's steps into :class:`~noisy_agents.rewards.base.Transitions`.
+"""Turning a vector env's steps into :class:`~noisy_agents.intrinsic.protocol.Transitions`.
 
 Every loop that feeds a reward module (our trainer, the SB3 adapter, the vector wrapper, random
 rollouts, ``noisy-agents sounds``) records its steps through :class:`TransitionRecorder`, so
@@ -8,7 +8,7 @@ they agree on the two details that are easy to get wrong with autoreset SAME_STE
   holds the true final one, from ``info["final_obs"]``;
 - the sound an observation arrived with is the one the env returned with it: a step's clip, or
   whatever the env's reset gives (silence for every env of ours: no step produced it);
-- what made a step's sound (the env's :func:`~noisy_agents.rewards.base.sound_sources`) is in
+- what made a step's sound (the env's :func:`~noisy_agents.intrinsic.protocol.sound_sources`) is in
   the step's ``info``, or in ``info["final_info"]`` where the step ended an episode.
 """
 
@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from gymnasium.vector import VectorEnv
 
-from noisy_agents.rewards.base import Transitions, sound_sources
+from noisy_agents.intrinsic.protocol import Transitions, sound_sources
 
 
 class TransitionRecorder:

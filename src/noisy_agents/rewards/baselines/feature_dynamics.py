@@ -18,6 +18,8 @@ from torch.nn import functional as F
 from typing_extensions import override
 
 from noisy_agents.errors import UserError
+from noisy_agents.intrinsic.options import option
+from noisy_agents.intrinsic.protocol import EnvSpec, Transitions
 from noisy_agents.nn import (
     FRAME_DTYPES,
     ConvEncoder,
@@ -28,9 +30,11 @@ from noisy_agents.nn import (
     channels_last_float,
     glorot_init_,
 )
-from noisy_agents.rewards.base import EnvSpec, Transitions
-from noisy_agents.rewards.options import option
-from noisy_agents.rewards.prediction import REWARD_CHUNK, PredictionOptions, PredictionReward
+from noisy_agents.rewards.baselines.prediction import (
+    REWARD_CHUNK,
+    PredictionOptions,
+    PredictionReward,
+)
 
 #: Numbers the modules, to key their entries in ``Transitions.derived``.
 _instances = itertools.count()

@@ -30,9 +30,9 @@ from gymnasium.vector import VectorEnv
 
 from noisy_agents.envs import env_seeds
 from noisy_agents.errors import UserError
-from noisy_agents.rewards.base import IntrinsicReward, Transitions
-from noisy_agents.rewards.normalization import IntrinsicRewardNormalizer
-from noisy_agents.rewards.random_rollouts import random_rollout
+from noisy_agents.intrinsic.normalization import IntrinsicRewardNormalizer
+from noisy_agents.intrinsic.protocol import IntrinsicReward, Transitions
+from noisy_agents.intrinsic.random_rollouts import random_rollout
 
 #: Extrinsic rewards are clipped to [-EXTRINSIC_CLIP, EXTRINSIC_CLIP] wherever they are used.
 EXTRINSIC_CLIP = 1.0
@@ -77,7 +77,7 @@ def combine(
 def logged_scalars(module: IntrinsicReward, losses: dict[str, float]) -> dict[str, float]:
     """What a loop logs of ``module`` after it learned, under the trainer's names (its
     ``metrics.csv`` columns and TensorBoard tags), so that every loop's logs read alike: the
-    module's state as :meth:`~noisy_agents.rewards.base.IntrinsicReward.metrics` names it
+    module's state as :meth:`~noisy_agents.intrinsic.protocol.IntrinsicReward.metrics` names it
     (AEP's ``phase`` and ``n_events``), and ``losses`` (what it learned, as
     :meth:`IntrinsicRewardPipeline.learn` returns them) as ``reward/<name>``."""
     return {**module.metrics(), **{f"reward/{key}": value for key, value in losses.items()}}
@@ -86,7 +86,7 @@ def logged_scalars(module: IntrinsicReward, losses: dict[str, float]) -> dict[st
 def require_policy_learning(module: IntrinsicReward, loop: str) -> None:
     """Refuse, in a loop whose policy always acts and learns (SB3, a step-by-step loop), a
     module whose first or only steps must be random actions with no PPO update
-    (:attr:`~noisy_agents.rewards.base.IntrinsicReward.acting_randomly`)."""
+    (:attr:`~noisy_agents.intrinsic.protocol.IntrinsicReward.acting_randomly`)."""
     if module.acting_randomly:
         raise ValueError(
             f"'{module.name}' acts at random in the agent's own steps, with no policy update "
@@ -121,8 +121,8 @@ class IntrinsicRewardPipeline:
     ) -> int:
         """Feed the module random-action rollouts of ``rollout_steps`` steps per env
         (``compute`` then ``update``, as in training) for as long as its
-        :attr:`~noisy_agents.rewards.base.IntrinsicReward.random_actions` asks for them; returns
-        the agent steps this took (0 for a module that needs none).
+        :attr:`~noisy_agents.intrinsic.protocol.IntrinsicReward.random_actions` asks for them;
+        returns the agent steps this took (0 for a module that needs none).
 
         After a warm-up the envs are reset with the seeds
         :func:`~noisy_agents.envs.make` gave them (``env_seeds(env_seed, num_envs)``), so that

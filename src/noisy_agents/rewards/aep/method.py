@@ -1,6 +1,6 @@
 """Auditory Event Prediction (the paper's method) and its ablations, composed of two parts.
 
-Phase 1 (sound clustering, a :class:`~noisy_agents.rewards.sound_clusters.Collector`): each new
+Phase 1 (sound clustering, a :class:`~noisy_agents.rewards.aep.clusters.Collector`): each new
 clip joins online clusters of the clips heard so far, and its reward is its distance to the
 nearest centre; the policy acts on that reward, or random actions collect the clips before
 training starts. Phase 1 ends after ``collect_steps`` (whole rollouts: 10,240 clips at the
@@ -9,7 +9,7 @@ long. A phase 1 that heard fewer than two distinct sounds stops the run
 (:class:`DeafPhaseError`): its event classes would be one, and the reward zero for the rest of
 the run.
 
-Phase 2 (a :class:`~noisy_agents.rewards.sound_targets.Target`): a network over the image and
+Phase 2 (a :class:`~noisy_agents.rewards.aep.targets.Target`): a network over the image and
 the action predicts the event class of the clip the step produces (K-means classes of phase 1's
 clips), or its sound features; the reward is its error, computed before the network trains on
 the rollout.
@@ -36,17 +36,17 @@ import torch
 from typing_extensions import override
 
 from noisy_agents.errors import UserError
-from noisy_agents.rewards.base import EnvSpec, IntrinsicReward, Transitions
-from noisy_agents.rewards.registry import register
-from noisy_agents.rewards.sound import BatchSoundFeatures
-from noisy_agents.rewards.sound_clusters import CollectionOptions, Collector, RandomCollector
-from noisy_agents.rewards.sound_regression import SoundFeatures
-from noisy_agents.rewards.sound_targets import (
+from noisy_agents.intrinsic.protocol import EnvSpec, IntrinsicReward, Transitions
+from noisy_agents.rewards.aep.clusters import CollectionOptions, Collector, RandomCollector
+from noisy_agents.rewards.aep.regression import SoundFeatures
+from noisy_agents.rewards.aep.targets import (
     EventClasses,
     EventClassOptions,
     Target,
     TargetOptions,
 )
+from noisy_agents.rewards.registry import register
+from noisy_agents.rewards.sound import BatchSoundFeatures
 
 COLLECT, PREDICT = 1, 2
 
@@ -242,7 +242,7 @@ class AEPRandomCollection(AEPFamily):
 @register("sound-regression")
 class SoundRegression(AEPFamily):
     """Ablation: AEP's phase 1, then phase 2 regresses the clip's sound features
-    (:class:`~noisy_agents.rewards.sound_regression.SoundFeatures`)."""
+    (:class:`~noisy_agents.rewards.aep.regression.SoundFeatures`)."""
 
     Options = SoundRegressionOptions
     phase_one = Collector

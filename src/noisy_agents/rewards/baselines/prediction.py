@@ -20,9 +20,9 @@ from torch import nn
 from typing_extensions import override
 
 from noisy_agents.errors import UserError
+from noisy_agents.intrinsic.options import NetworkOptions, option
+from noisy_agents.intrinsic.protocol import EnvSpec, IntrinsicReward, Transitions
 from noisy_agents.nn import RunningMeanStd, RunningStandardizer, autocast, train_minibatches
-from noisy_agents.rewards.base import EnvSpec, IntrinsicReward, Transitions
-from noisy_agents.rewards.options import NetworkOptions, option
 from noisy_agents.rewards.sound import BatchSoundFeatures
 
 #: Agent steps of random actions that fit the baselines' statistics before their rewards count:

@@ -23,10 +23,10 @@ from torch.nn import functional as F
 from typing_extensions import override
 
 from noisy_agents.errors import UserError
+from noisy_agents.intrinsic.options import option
+from noisy_agents.intrinsic.protocol import Transitions
 from noisy_agents.nn import TFLeakyReLU
-from noisy_agents.rewards.base import Transitions
-from noisy_agents.rewards.feature_dynamics import FeatureDynamicsReward, FeatureOptions
-from noisy_agents.rewards.options import option
+from noisy_agents.rewards.baselines.feature_dynamics import FeatureDynamicsReward, FeatureOptions
 from noisy_agents.rewards.registry import register
 
 #: The reference clips ``D`` to this range before the log: rewards lie in [1e-4, 9.21].

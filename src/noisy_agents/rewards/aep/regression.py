@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from typing_extensions import override
 
-from noisy_agents.rewards.sound_targets import Target
+from noisy_agents.rewards.aep.targets import Target
 
 
 class SoundFeatures(Target):

@@ -10,10 +10,10 @@ import torch
 from typing_extensions import override
 
 from noisy_agents.errors import UserError
-from noisy_agents.rewards.base import Transitions
-from noisy_agents.rewards.feature_dynamics import FeatureDynamicsReward, FeatureOptions
-from noisy_agents.rewards.options import option
-from noisy_agents.rewards.prediction import kept
+from noisy_agents.intrinsic.options import option
+from noisy_agents.intrinsic.protocol import Transitions
+from noisy_agents.rewards.baselines.feature_dynamics import FeatureDynamicsReward, FeatureOptions
+from noisy_agents.rewards.baselines.prediction import kept
 from noisy_agents.rewards.registry import register
 
 #: The forward models' batched minibatches have a multiple of this many rows.

@@ -4,7 +4,7 @@ A module's warm-up (a baseline's observation statistics) is made of these rollou
 *before* a training loop's step 0 as the reference implementations (large-scale curiosity, RND,
 CleanRL's ``ppo_rnd_envpool.py``) do: never charged to the agent's budget, never scored, with
 no policy update during it
-(:meth:`~noisy_agents.rewards.pipeline.IntrinsicRewardPipeline.warm_up`).
+(:meth:`~noisy_agents.intrinsic.pipeline.IntrinsicRewardPipeline.warm_up`).
 """
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ import numpy as np
 import torch
 from gymnasium.vector import VectorEnv
 
-from noisy_agents.rewards.actors import UniformActor
-from noisy_agents.rewards.base import EnvSpec, Transitions
-from noisy_agents.rewards.recorder import TransitionRecorder, concatenate
+from noisy_agents.intrinsic.actors import UniformActor
+from noisy_agents.intrinsic.protocol import EnvSpec, Transitions
+from noisy_agents.intrinsic.recorder import TransitionRecorder, concatenate
 
 
 def random_rollout(

@@ -6,7 +6,7 @@ At the end of phase 1 the sound-feature space of the online clusters is frozen a
 it from ``s_t`` and ``a_t``; the reward is its error, computed before the network trains on the
 rollout. :class:`EventClasses` is AEP's target: K-means (k-means++) on phase 1's clips defines
 the event classes, and the error is the cross-entropy of the observed class.
-(``rewards/sound_regression.py`` has the other target, the sound features themselves.)
+(``rewards/aep/regression.py`` has the other target, the sound features themselves.)
 """
 
 from __future__ import annotations
@@ -26,11 +26,11 @@ from typing_extensions import override
 
 from noisy_agents.audio.wav import write_wav
 from noisy_agents.errors import UserError
+from noisy_agents.intrinsic.options import NetworkOptions, option
+from noisy_agents.intrinsic.protocol import EnvSpec, Transitions
 from noisy_agents.nn import FRAME_DTYPES, ConvEncoder, autocast, train_minibatches
-from noisy_agents.rewards.base import EnvSpec, Transitions
-from noisy_agents.rewards.options import NetworkOptions, option
-from noisy_agents.rewards.sound_clusters import OnlineSoundClusters
-from noisy_agents.rewards.sound_sources import SourceShares
+from noisy_agents.rewards.aep.clusters import OnlineSoundClusters
+from noisy_agents.rewards.aep.sources import SourceShares
 
 EXAMPLES_PER_EVENT = 6
 #: Example clips per event class kept as WAV files (``events/clips/``), small enough to commit
@@ -263,7 +263,7 @@ def event_classes(
 ) -> np.ndarray:
     """AEP's event classes: K-means (k-means++) centres of phase 1's clips, ``(K, dim)``.
 
-    ``features`` are in the :class:`~noisy_agents.rewards.sound_clusters.SoundFeatureSpace`. K
+    ``features`` are in the :class:`~noisy_agents.rewards.aep.clusters.SoundFeatureSpace`. K
     is at most the number of online clusters phase 1 opened, ``max_events`` and the number of
     distinct clips, and at least 2. ``rule="clusters"`` takes that bound; ``rule="silhouette"``
     the K in [2, bound] whose K-means has the largest mean silhouette (on a subsample of

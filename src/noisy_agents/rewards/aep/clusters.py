@@ -23,8 +23,8 @@ from typing_extensions import override
 
 from noisy_agents.audio import SOUND_FEATURES
 from noisy_agents.errors import UserError
+from noisy_agents.intrinsic.options import RewardOptions, option
 from noisy_agents.nn import RunningStandardizer
-from noisy_agents.rewards.options import RewardOptions, option
 
 
 class SoundFeatureSpace:

@@ -10,7 +10,7 @@ and checkpoints ``module.state_dict()``. A loop that needs a reward every step m
 (``noisy_agents.integrations.vector``); every module supports both. ``module.random_actions``
 asks for rollouts of uniformly random actions *before* training starts (a warm-up of
 statistics), which every loop runs through
-:meth:`~noisy_agents.rewards.pipeline.IntrinsicRewardPipeline.warm_up` and never charges to the
+:meth:`~noisy_agents.intrinsic.pipeline.IntrinsicRewardPipeline.warm_up` and never charges to the
 agent's budget; ``module.acting_randomly`` asks instead that the agent's own, scored steps be
 random actions with no PPO update (the random-policy reference, ``aep-random-collection``'s
 phase 1). Modelled on rllte's ``compute(samples)``, with our names.
@@ -26,8 +26,8 @@ from typing import Any, ClassVar
 import torch
 from typing_extensions import override
 
+from noisy_agents.intrinsic.options import RewardOptions
 from noisy_agents.nn import FloatFrames
-from noisy_agents.rewards.options import RewardOptions
 
 
 @dataclass(frozen=True)
@@ -151,7 +151,7 @@ class IntrinsicReward(ABC):
     """Base class of intrinsic rewards; subclasses are registered under their CLI name.
 
     Modules are built as ``(spec, device, seed, **options)``: ``options`` override the fields of
-    the class's :attr:`Options` dataclass (a :class:`~noisy_agents.rewards.options.RewardOptions`
+    the class's :attr:`Options` dataclass (a :class:`~noisy_agents.intrinsic.options.RewardOptions`
     with a default and a doc per field, checked when built) and land in ``self.options``.
     ``state_dict`` must hold only tensors, numbers, strings and containers of them, so that
     ``torch.load(weights_only=True)`` can read a checkpoint.
@@ -191,7 +191,7 @@ class IntrinsicReward(ABC):
     @property
     def random_actions(self) -> bool:
         """True while the module wants random-action rollouts before training starts (its
-        warm-up, which :meth:`~noisy_agents.rewards.pipeline.IntrinsicRewardPipeline.warm_up`
+        warm-up, which :meth:`~noisy_agents.intrinsic.pipeline.IntrinsicRewardPipeline.warm_up`
         runs); must become False after finitely many rollouts."""
         return False
 
@@ -201,7 +201,7 @@ class IntrinsicReward(ABC):
         scored, with no PPO update on them: throughout for the random-policy reference
         (``random``), in phase 1 for ``aep-random-collection``. Unlike :attr:`random_actions`,
         these steps are the run's own. Loops that cannot act at random refuse such a module
-        (:func:`~noisy_agents.rewards.pipeline.require_policy_learning`)."""
+        (:func:`~noisy_agents.intrinsic.pipeline.require_policy_learning`)."""
         return not self.trains_policy
 
     @property

@@ -10,10 +10,10 @@ from torch import nn
 from typing_extensions import override
 
 from noisy_agents.errors import UserError
+from noisy_agents.intrinsic.options import option
+from noisy_agents.intrinsic.protocol import EnvSpec, Transitions
 from noisy_agents.nn import ConvEncoder, RunningMeanStd, TFLeakyReLU, orthogonal_init_
-from noisy_agents.rewards.base import EnvSpec, Transitions
-from noisy_agents.rewards.options import option
-from noisy_agents.rewards.prediction import (
+from noisy_agents.rewards.baselines.prediction import (
     CLIP,
     REWARD_CHUNK,
     PredictionOptions,
