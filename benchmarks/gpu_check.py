@@ -88,6 +88,7 @@ def gpu_run_resumes_on_cpu(device: str) -> tuple[str, str]:
     trains update 3 again."""
     from noisy_agents.agent.trainer import Trainer
     from noisy_agents.config import TrainConfig
+    from noisy_agents.resolution import create_run
     from noisy_agents.runs import RunDirectory
 
     with tempfile.TemporaryDirectory() as directory:
@@ -102,7 +103,7 @@ def gpu_run_resumes_on_cpu(device: str) -> tuple[str, str]:
             reward_options={"collect_steps": 128},
             run_dir=str(Path(directory) / "run"),
         )
-        run = RunDirectory.create(config.run_dir, config)
+        run = create_run(config.run_dir, config)
         Trainer(config, run).train()
         (run.checkpoints / "update_000002.pt").replace(run.latest_checkpoint)
         config.device = "cpu"

@@ -100,7 +100,7 @@ gym.register("WallBeep-v0", entry_point=WallBeepEnv, max_episode_steps=200)
 def main(argv: list[str] | None = None) -> None:
     from noisy_agents.agent.trainer import Trainer
     from noisy_agents.config import TrainConfig
-    from noisy_agents.runs import RunDirectory
+    from noisy_agents.resolution import create_run
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=4096)
@@ -116,7 +116,7 @@ def main(argv: list[str] | None = None) -> None:
         vectorization="sync",
         run_dir=args.run_dir or tempfile.mkdtemp(prefix="wall-beep-"),
     )
-    run = RunDirectory.create(config.run_dir, config)
+    run = create_run(config.run_dir, config)
     Trainer(config, run).train()
     last = run.metrics_log().rows()[-1]
     print(f"AEP found {last['n_events']} event classes; run in {config.run_dir}")

@@ -10,6 +10,7 @@ from gymnasium import spaces
 
 from noisy_agents.agent.trainer import Trainer
 from noisy_agents.config import TrainConfig
+from noisy_agents.resolution import create_run
 from noisy_agents.rewards import IntrinsicReward
 from noisy_agents.runs import RunDirectory
 
@@ -43,7 +44,7 @@ def tiny_config(tmp_path: Path, **overrides) -> TrainConfig:
 
 def train(config: TrainConfig) -> RunDirectory:
     """Train ``config`` in a new run directory, to its last step."""
-    run = RunDirectory.create(config.run_dir, config)
+    run = create_run(config.run_dir, config)
     Trainer(config, run).train()
     return run
 

@@ -18,6 +18,7 @@ from noisy_agents.cli import main
 from noisy_agents.config import TrainConfig
 from noisy_agents.envs.atari import ATARI_SAMPLE_RATE
 from noisy_agents.errors import UserError
+from noisy_agents.resolution import create_run, resolve_config
 from noisy_agents.rewards import (
     EnvSpec,
     Transitions,
@@ -241,7 +242,7 @@ def test_aep_refuses_to_go_on_deaf_after_a_silent_phase_one(tmp_path, method):
     )
     config = tiny_config(tmp_path, method=method, steps=256, checkpoint_every=1)
     config.reward_options = {"collect_steps": 128, "encoder_dim": 32, "hidden_dim": 32}
-    run = RunDirectory.create(config.run_dir, config)
+    run = create_run(config.run_dir, config)
     with pytest.raises(DeafPhaseError, match=r"heard 1 distinct sound\(s\) in its 128 phase-1"):
         Trainer(config, run, envs=envs).train()
     assert issubclass(DeafPhaseError, UserError)  # the command line prints it as one line
@@ -300,9 +301,9 @@ def test_an_ablation_run_from_before_the_split_loads_and_resumes(method, tmp_pat
     config.json and checkpoints; such a run still loads, to the options it now takes, and
     resumes from its checkpoint."""
     config = tiny_config(tmp_path, method=method, steps=128, checkpoint_every=1)
-    run = RunDirectory.create(config.run_dir, config)
+    run = create_run(config.run_dir, config)
     Trainer(config, run).train()
-    saved = config.resolved().to_dict()
+    saved = resolve_config(config).to_dict()
     older = {**saved, "reward_options": {**AEPOptions.defaults(), **saved["reward_options"]}}
     assert older["reward_options"] != saved["reward_options"]
     run.config_path.write_text(json.dumps(older))

@@ -35,6 +35,7 @@ from noisy_agents.experiments.report import write_report
 from noisy_agents.experiments.spec import preset_config, preset_files, reusable_run
 from noisy_agents.experiments.statistics import probability_of_improvement, published_scores
 from noisy_agents.experiments.sweep import ERROR_FILE, run_sweep, train_run
+from noisy_agents.resolution import config_differences, create_run
 from noisy_agents.runs import DONE_MARKER, RunDirectory
 
 #: A run of four updates that takes a few seconds on two cores.
@@ -308,7 +309,7 @@ def handwritten_run(root: Path, env: str, method: str, seed: int, metrics: list[
     counters]) episodes (counters: per-episode counts by name, as Billiard logs them), written
     through the run directory's own logs, and its ``provenance.json``."""
     path = root / env / method / f"seed{seed}"
-    run = RunDirectory.create(path, TrainConfig(env=env, method=method, seed=seed))
+    run = create_run(path, TrainConfig(env=env, method=method, seed=seed))
     metrics_log, episodes_log = run.metrics_log(), run.episodes_log()
     for update, (step, ret, intrinsic) in enumerate(metrics, start=1):
         metrics_log.append({"update": update, "global_step": step, "sps": 1.0,
@@ -639,7 +640,7 @@ def test_config_json_records_every_option_and_comparisons_use_resolved_values(tm
     config = TrainConfig(
         env="Pong", method="rnd", reward_options={"epochs": 2}, run_dir=str(tmp_path)
     )
-    run = RunDirectory.create(config.run_dir, config)
+    run = create_run(config.run_dir, config)
     saved = json.loads(run.config_path.read_text())
     defaults = reward_class("rnd").Options.defaults()
     assert saved["reward_options"] == {**defaults, "epochs": 2}
@@ -652,13 +653,15 @@ def test_config_json_records_every_option_and_comparisons_use_resolved_values(tm
     }
     # The same overrides are the same experiment as their resolved record, and as a record of
     # overrides only (runs saved before options were resolved) ...
-    assert config.differences(run.config()) == []
-    assert config.differences(dataclasses.replace(config, reward_options={"epochs": 2})) == []
+    assert config_differences(config, run.config()) == []
+    assert (
+        config_differences(config, dataclasses.replace(config, reward_options={"epochs": 2})) == []
+    )
     # ... while a default that has changed since the run is another experiment.
     saved["reward_options"]["learning_rate"] = 5e-4
     saved["env_options"]["noop_max"] = 0
     run.config_path.write_text(json.dumps(saved))
-    assert config.differences(run.config()) == [
+    assert config_differences(config, run.config()) == [
         "env_options.noop_max",
         "reward_options.learning_rate",
     ]

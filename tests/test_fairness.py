@@ -15,6 +15,7 @@ from noisy_agents.agent.setup import value_streams
 from noisy_agents.agent.trainer import Trainer
 from noisy_agents.config import TrainConfig
 from noisy_agents.envs import env_seeds
+from noisy_agents.resolution import create_run
 from noisy_agents.rewards import REWARDS, Transitions, make_reward, random_transitions, register
 from noisy_agents.rewards.aep.method import PREDICT
 from noisy_agents.rewards.baselines.prediction import WARMUP_STEPS
@@ -29,7 +30,7 @@ def test_phase_two_statistics_see_only_phase_two_rewards(tmp_path):
     """AEP's phase 1 ends on the first rollout (64 steps); the normaliser of the two phase-2
     rollouts must have seen their 2 x 64 rewards, not the switching rollout's novelty too."""
     config = tiny_config(tmp_path, steps=192, reward_options=TINY_AEP)
-    trainer = Trainer(config, RunDirectory.create(config.run_dir, config))
+    trainer = Trainer(config, create_run(config.run_dir, config))
     trainer.train()
     assert trainer.rewards.reward_stage == trainer.rewards.module.reward_stage == PREDICT
     assert trainer.rewards.normalizer.return_stats.count == 2 * 64
@@ -68,7 +69,7 @@ def test_game_over_on_the_time_limits_last_step_is_not_bootstrapped(tmp_path):
         clip_coef=10.0,  # no value clipping: the head may move as far as the targets say
         update_epochs=4,
     )
-    trainer = Trainer(config, RunDirectory.create(config.run_dir, config), envs=envs)
+    trainer = Trainer(config, create_run(config.run_dir, config), envs=envs)
     trainer.train()
     start = torch.zeros((1, 4, 84, 84), dtype=torch.uint8)
     with torch.no_grad():
@@ -177,7 +178,7 @@ def train_arm(tmp_path, env: str, method: str, options: dict, steps: int = 128) 
     config = tiny_config(
         tmp_path / method, env=env, method=method, steps=steps, reward_options=options
     )
-    trainer = Trainer(config, RunDirectory.create(config.run_dir, config))
+    trainer = Trainer(config, create_run(config.run_dir, config))
     trainer.train()
     return trainer
 
@@ -251,7 +252,7 @@ def test_warm_up_episodes_are_never_scored_and_scored_ones_start_afresh(tmp_path
     episodes.csv, and each env's logged episodes start at the run's step 0 (a reset after the
     warm-up), so they all have the full length 3."""
     config = tiny_config(tmp_path, method="rnd", steps=64, reward_options=SMALL_BASELINE)
-    trainer = Trainer(config, RunDirectory.create(config.run_dir, config), envs=counting_envs())
+    trainer = Trainer(config, create_run(config.run_dir, config), envs=counting_envs())
     trainer.train()
     assert trainer.warmup_steps == 64
     episodes = trainer.run.episodes_log().rows()
@@ -376,7 +377,7 @@ def test_the_trainer_puts_each_episodes_true_last_observation_in_its_transitions
     tmp_path, recorder
 ):
     config = tiny_config(tmp_path, method="test-recorder", steps=64)
-    Trainer(config, RunDirectory.create(config.run_dir, config), envs=counting_envs()).train()
+    Trainer(config, create_run(config.run_dir, config), envs=counting_envs()).train()
     (batch,) = recorder.batches
     steps = torch.arange(32).repeat_interleave(2)  # time-major rows: t * num_envs + env
     first = steps % 3 == 0
@@ -406,7 +407,7 @@ def test_each_streams_coefficient_weights_its_advantages(tmp_path, recorder, cha
             vf_coef=0.0,
             **{changed: discount, weight: coefficient},
         )
-        run = RunDirectory.create(config.run_dir, config)
+        run = create_run(config.run_dir, config)
         trainer = Trainer(config, run, envs=counting_envs())
         trainer.train()
         return {k: v.clone() for k, v in trainer.policy.state_dict().items()}

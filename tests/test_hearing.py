@@ -27,6 +27,7 @@ from noisy_agents.envs import (
 from noisy_agents.envs.families import canonical
 from noisy_agents.envs.hearing import HearingObservation, audio_to_float, hearing
 from noisy_agents.errors import UserError
+from noisy_agents.resolution import create_run
 from noisy_agents.runs import RunDirectory
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "wall_beep.py"
@@ -233,7 +234,7 @@ def test_audio_visual_trains_on_a_gymnasium_env_that_hears(wall_beep, tmp_path):
         torch_threads=1,
         run_dir=str(tmp_path / "run"),
     )
-    run = RunDirectory.create(config.run_dir, config)
+    run = create_run(config.run_dir, config)
     Trainer(config, run).train()
     rows = run.metrics_log().rows()
     assert [int(r["warmup_steps"]) for r in rows] == [64, 64]

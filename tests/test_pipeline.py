@@ -13,10 +13,12 @@ from gymnasium import spaces
 from stable_baselines3 import PPO
 
 from noisy_agents.agent.collection import RolloutCollector
+from noisy_agents.agent.networks import ActorCritic
 from noisy_agents.agent.rollout import Rollout
 from noisy_agents.envs import make
 from noisy_agents.integrations.sb3 import HearingVecEnv, IntrinsicRewardCallback
 from noisy_agents.integrations.vector import IntrinsicRewardVectorWrapper
+from noisy_agents.intrinsic.actors import ActorOutput
 from noisy_agents.intrinsic.normalization import IntrinsicRewardNormalizer
 from noisy_agents.intrinsic.pipeline import IntrinsicRewardPipeline, clip_extrinsic, combine
 from noisy_agents.intrinsic.recorder import TransitionRecorder
@@ -65,14 +67,13 @@ class RecordingCallback(IntrinsicRewardCallback):
 
 
 class ReplayedActions:
-    """Plays given actions in the trainer's collector, as a policy would choose them."""
+    """An actor that plays given actions in the trainer's collector."""
 
     def __init__(self, actions: np.ndarray) -> None:
         self.actions = iter(torch.from_numpy(actions))
 
-    def act(self, images: torch.Tensor, generator: torch.Generator | None = None):
-        zeros = torch.zeros(len(images))
-        return next(self.actions), zeros, zeros, {}
+    def act(self, images: torch.Tensor) -> ActorOutput:
+        return ActorOutput(next(self.actions))
 
 
 def sb3_rollouts() -> RecordingCallback:
@@ -88,7 +89,8 @@ def trainer_rollouts(actions: list[np.ndarray]):
     spec = EnvSpec.of(envs)
     module = make_reward("aep", spec, torch.device("cpu"), SEED, **AEP)
     pipeline = IntrinsicRewardPipeline(module, NUM_ENVS, GAMMA)
-    collector = RolloutCollector(envs, torch.device("cpu"), np.random.default_rng(SEED), None)
+    policy = ActorCritic(spec.num_actions, value_heads=())
+    collector = RolloutCollector(envs, policy, torch.device("cpu"), None)
     collector.start(envs.reset()[0])
     returned, stages, episodes = [], [], 0
     for rollout_actions in actions:

@@ -30,6 +30,7 @@ from noisy_agents.config import TrainConfig
 from noisy_agents.envs import replay
 from noisy_agents.errors import UserError
 from noisy_agents.recording import write_video
+from noisy_agents.resolution import create_run
 from noisy_agents.rewards import REWARDS, register
 from noisy_agents.runs import LOCK_FILE, CsvLog, RunDirectory
 
@@ -113,7 +114,7 @@ def test_a_run_whose_method_fails_to_build_leaves_no_directory_worker_or_lock(
         vectorization="async",
         run_dir=str(tmp_path / "shared"),
     )
-    run = RunDirectory.create(config.run_dir, config)
+    run = create_run(config.run_dir, config)
     (run.events / "notes.txt").write_text("mine")
     with pytest.raises(UserError) as failure:  # its traceback keeps the trainer alive:
         Trainer(config, run)  # what it took is released by it, not by the garbage collector
@@ -141,7 +142,7 @@ def test_a_failed_start_is_started_afresh_by_the_same_command(tmp_path, capsys, 
     """A run killed before its first checkpoint: the same train command takes its directory."""
     run_dir = tmp_path / "run"
     config = TrainConfig(env="Pong", method="ppo", run_dir=str(run_dir))
-    RunDirectory.create(run_dir, config)
+    create_run(run_dir, config)
     (run_dir / "metrics.csv").write_text("update,global_step\n1,6")  # a partial log
     argv = ["train", *SMALL, "--method", "ppo", "--steps", "64", "--run-dir", str(run_dir)]
     assert main(argv) == 0
@@ -250,7 +251,7 @@ def test_a_malformed_checkpoint_is_an_error_line(tmp_path, capsys, error_line):
 
 def test_two_writers_on_one_run_directory_are_refused(tmp_path):
     config = tiny_config(tmp_path, method="ppo", steps=64)
-    run = RunDirectory.create(config.run_dir, config)
+    run = create_run(config.run_dir, config)
     held = run.lock()
     try:
         with pytest.raises(UserError, match="is being written by process"):
@@ -258,7 +259,7 @@ def test_two_writers_on_one_run_directory_are_refused(tmp_path):
         run.discard()  # what train does when its trainer fails: not to another process's run
         assert run.config_path.exists() and (run.path / LOCK_FILE).exists()
         with pytest.raises(UserError, match="is being written by process"):
-            RunDirectory.create(config.run_dir, config)  # a failed start being started again
+            create_run(config.run_dir, config)  # a failed start being started again
     finally:
         held.close()
     Trainer(config, run).train()  # free again
@@ -580,7 +581,7 @@ def test_a_bool_is_never_taken_for_an_integer_nor_a_float_for_one(tmp_path, erro
         assert message in error_line(), flags
         assert not run_dir.exists(), flags
     config = TrainConfig(env="Pong", method="ppo", steps=64, num_envs=2, rollout_steps=32)
-    run = RunDirectory.create(tmp_path / "run", config)
+    run = create_run(tmp_path / "run", config)
     saved = json.loads(run.config_path.read_text())
     run.config_path.write_text(json.dumps({**saved, "num_envs": True}))
     assert main(["resume", str(run.path), "--no-progress"]) == 2

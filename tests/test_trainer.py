@@ -26,6 +26,7 @@ from noisy_agents.envs import make
 from noisy_agents.errors import UserError
 from noisy_agents.intrinsic.normalization import IntrinsicRewardNormalizer
 from noisy_agents.nn import FloatFrames
+from noisy_agents.resolution import create_run, resolve_config
 from noisy_agents.rewards import REWARDS, register
 from noisy_agents.runs import RunDirectory
 
@@ -306,7 +307,7 @@ def test_a_bfloat16_run_computes_its_reward_networks_in_bfloat16_too(tmp_path):
     in config.json too, and its networks' products run in bfloat16."""
     options = {"init_steps": 64, "feature_dim": 32, "hidden_dim": 32}
     config = tiny_config(tmp_path, method="rf", precision="bfloat16", reward_options=options)
-    run = RunDirectory.create(config.run_dir, config)
+    run = create_run(config.run_dir, config)
     trainer = Trainer(config, run)
     assert trainer.rewards.module.options.precision == "bfloat16"
     computed = []
@@ -325,7 +326,9 @@ def test_a_reward_option_precision_unlike_the_runs_is_refused(tmp_path):
     config = tiny_config(tmp_path, method="rf", reward_options={"precision": "bfloat16"})
     with pytest.raises(UserError, match="set it with --precision"):
         config.validate()
-    assert tiny_config(tmp_path, method="icm").resolved().reward_options["precision"] == "float32"
+    assert (
+        resolve_config(tiny_config(tmp_path, method="icm")).reward_options["precision"] == "float32"
+    )
 
 
 def test_bfloat16_on_a_cpu_without_bfloat16_instructions_warns(tmp_path):
@@ -638,7 +641,7 @@ def test_a_run_ends_with_a_summary_and_the_next_commands(tmp_path, capsys):
 
 def test_anneal_lr_decays_the_learning_rate_to_the_last_update(tmp_path):
     config = tiny_config(tmp_path, method="ppo", steps=128, anneal_lr=True)
-    run = RunDirectory.create(config.run_dir, config)
+    run = create_run(config.run_dir, config)
     trainer = Trainer(config, run)
     trainer.train()
     # Update 2 of 2 ran at (1 - 1/2) of the rate.

@@ -128,7 +128,7 @@ def _peak_memory_mb() -> float:
 
 def _train_and_time(method: str, updates: int, overrides: dict) -> TrainingSpeed:
     from noisy_agents.agent.trainer import Trainer
-    from noisy_agents.runs import RunDirectory
+    from noisy_agents.resolution import create_run
 
     config = TrainConfig(env="Frostbite", method=method, progress=False, **PPO_SETTINGS)
     for key, value in overrides.items():
@@ -142,7 +142,7 @@ def _train_and_time(method: str, updates: int, overrides: dict) -> TrainingSpeed
             config.reward_options = {warm_up: config.batch_size, **config.reward_options}
     with tempfile.TemporaryDirectory() as directory:
         config.run_dir = str(Path(directory) / "run")
-        run = RunDirectory.create(config.run_dir, config)
+        run = create_run(config.run_dir, config)
         Trainer(config, run).train()
         rates = [float(row["sps"]) for row in run.metrics_log().rows()[WARMUP_UPDATES:]]
     return TrainingSpeed(statistics.median(rates), _peak_memory_mb())

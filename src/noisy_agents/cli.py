@@ -206,7 +206,7 @@ def method_options_help(method: str) -> str:
 
 def run_train(args: argparse.Namespace) -> int:
     from noisy_agents.agent.trainer import Trainer
-    from noisy_agents.runs import RunDirectory
+    from noisy_agents.resolution import create_run
     from noisy_agents.tracking import check_tracker
 
     if args.help_options:
@@ -218,7 +218,7 @@ def run_train(args: argparse.Namespace) -> int:
     note = config.steps_note()
     if note:  # before anything is built: the rounding is the user's to know first
         print(f"note: {note}", file=sys.stderr)
-    run = RunDirectory.create(config.run_dir, config)
+    run = create_run(config.run_dir, config)
     try:
         trainer = Trainer(config, run)
     except UserError:
@@ -235,7 +235,7 @@ def run_train(args: argparse.Namespace) -> int:
 # ----------------------------------------------------------------------------- resume
 def run_resume(args: argparse.Namespace) -> int:
     from noisy_agents.agent.trainer import Trainer
-    from noisy_agents.runs import continue_run
+    from noisy_agents.resolution import continue_run
 
     run, config, resume = continue_run(args.run_dir)
     config.progress = not args.no_progress

@@ -1,11 +1,11 @@
 """Typed training configuration.
 
 Every hyper-parameter a run uses lives in :class:`TrainConfig`, is written to the run's
-``config.json``, and is enough to rerun it. The config stands above the parts it configures:
-their own modules define what they take (the env and reward registries and options, the
-vectorizations, devices, precisions and trackers), and the config checks a run against those
-and fills in their defaults. Named presets are the sweep files of ``experiments/presets``
-(``noisy-agents train --preset NAME``).
+``config.json``, and is enough to rerun it. The config knows no method and no env: it checks
+the values any run can use, and :mod:`noisy_agents.resolution` checks a config against the
+reward and env registries and fills in their options' defaults (so this module, and
+``runs.py`` with it, sit below the envs and the rewards). Named presets are the sweep files of
+``experiments/presets`` (``noisy-agents train --preset NAME``).
 """
 
 from __future__ import annotations
@@ -20,10 +20,8 @@ from typing import Any
 
 from noisy_agents.atomic import replaced_file
 from noisy_agents.checks import fits_type, is_integer, is_number, type_name
-from noisy_agents.envs import VECTORIZATION_MODES, resolved_env_options
 from noisy_agents.errors import UserError
 from noisy_agents.nn import DEVICES, PRECISIONS
-from noisy_agents.rewards import reward_class, saved_reward_options
 from noisy_agents.tracking import TRACKERS
 
 #: The largest seed every RNG takes (numpy's and ALE's are 32-bit).
@@ -40,6 +38,8 @@ RUNTIME_KEYS = (
     "tb_audio",
     "track",
 )
+#: How a run's envs step (``envs.make``'s ``vectorization``).
+VECTORIZATION_MODES = ("sync", "async", "shards")
 #: Fields that take one of a few names, and those names (argparse's ``choices`` of their flags).
 CHOICES = {
     "vectorization": VECTORIZATION_MODES,
@@ -214,46 +214,6 @@ class TrainConfig:
         """The fields as a JSON-ready dict."""
         return asdict(self)
 
-    def resolved(self) -> TrainConfig:
-        """This config with every option of the method and of the env filled in, defaults
-        included: what a run saves, so that its config.json says what ran even after a default
-        changes. Idempotent; comparisons go through it."""
-        Options = reward_class(self.method).Options
-        overrides = dict(self.reward_options)
-        if "precision" in Options.defaults():
-            # The reward module's networks compute in the run's precision, as its policy does.
-            overrides["precision"] = self.precision
-        options = Options.parse(self.method, overrides)
-        # Through JSON, so that tuples compare equal to what a saved config.json reads back.
-        filled = json.loads(
-            json.dumps(
-                {
-                    "reward_options": asdict(options),
-                    "env_options": resolved_env_options(self.env, self.env_options),
-                }
-            )
-        )
-        return dataclasses.replace(self, **filled)
-
-    def differences(self, other: TrainConfig) -> list[str]:
-        """Keys, runtime ones aside, whose resolved values differ (``reward_options.max_events``
-        for one option): non-empty means another experiment. A run saved with overrides only
-        is compared with today's defaults filled in."""
-        mine, theirs = self.resolved().to_dict(), other.resolved().to_dict()
-        changed = []
-        for key in sorted(mine):
-            if key in RUNTIME_KEYS or mine[key] == theirs[key]:
-                continue
-            if isinstance(mine[key], dict) and isinstance(theirs[key], dict):
-                changed += [
-                    f"{key}.{name}"
-                    for name in sorted(set(mine[key]) | set(theirs[key]))
-                    if mine[key].get(name) != theirs[key].get(name)
-                ]
-            else:
-                changed.append(key)
-        return changed
-
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> TrainConfig:
         """A config from ``values``; unknown keys raise :class:`UserError`."""
@@ -281,16 +241,6 @@ class TrainConfig:
             ) from None
         if not isinstance(values, dict):
             raise UserError(f"{path} does not hold a config; the run directory is corrupt")
-        return cls.from_saved(values)
-
-    @classmethod
-    def from_saved(cls, values: dict[str, Any]) -> TrainConfig:
-        """A config a run saved (its config.json, a checkpoint's): :meth:`from_dict`, with the
-        reward options of an older version of the method mapped to the current ones
-        (:func:`~noisy_agents.rewards.saved_reward_options`)."""
-        method, options = values.get("method"), values.get("reward_options")
-        if isinstance(method, str) and isinstance(options, dict):
-            values = {**values, "reward_options": saved_reward_options(method, options)}
         return cls.from_dict(values)
 
 

@@ -133,9 +133,10 @@ class RunDirectory:
     def create(cls, path: str | Path, config: TrainConfig) -> RunDirectory:
         """A new run directory at ``path``: a new or empty directory, or the directory of a run
         that stopped before its first checkpoint (a failed start, which it starts afresh).
-        ``config`` is validated first: a config that cannot run gets no directory."""
+        ``config`` is saved as given: resolve it first
+        (:func:`~noisy_agents.resolution.create_run` does), so that config.json holds every
+        option of the run. It is validated first: a config that cannot run gets no directory."""
         config.validate()
-        resolved = config.resolved()
         run = cls(path)
         if run.path.exists() and not run.path.is_dir():
             raise UserError(f"--run-dir {run.path} is a file; choose a directory")
@@ -157,7 +158,7 @@ class RunDirectory:
                 for log in (run.path / "metrics.csv", run.path / "episodes.csv"):
                     log.unlink(missing_ok=True)  # a failed start's partial files
                 run.provenance_path.unlink(missing_ok=True)
-                resolved.save(run.config_path)
+                config.save(run.config_path)
         except OSError as exc:
             raise UserError(f"cannot write the run directory {run.path}: {exc.strerror}") from None
         return run
@@ -362,37 +363,6 @@ def _load(path: Path) -> dict[str, Any]:
     if not isinstance(state, dict) or not set(state) >= CHECKPOINT_KEYS:
         raise UserError(f"checkpoint {path} is not a noisy-agents training checkpoint")
     return state
-
-
-def continue_run(
-    path: str | Path, config: TrainConfig | None = None
-) -> tuple[RunDirectory, TrainConfig, bool]:
-    """The run at ``path``, its config, and whether it resumes from a checkpoint: the one
-    lifecycle of ``train``, ``resume`` and sweeps.
-
-    A directory without a run is created (``config`` is then required); a run that stopped
-    before its first checkpoint (a failed start) starts afresh, without its partial logs; any
-    other run resumes from its latest checkpoint, with its own config.json, which must be the
-    experiment ``config`` asks for (runtime keys aside). A finished run resumes too, to
-    nothing: see :meth:`RunDirectory.finished_steps`.
-    """
-    run = RunDirectory(path)
-    if not run.config_path.exists():
-        if config is None:
-            RunDirectory.open(path)  # raises: says what is missing
-        return RunDirectory.create(path, config), config, False
-    run = RunDirectory.open(path)
-    saved = run.config()
-    if config is not None:
-        changed = ", ".join(config.differences(saved))
-        if changed:
-            raise UserError(
-                f"{run.path} holds a run with another config (differs in: {changed}); "
-                "use another directory, or delete that run"
-            )
-    if run.failed_start() and run.finished_steps() is None:
-        return RunDirectory.create(path, saved), saved, False
-    return run, saved, True
 
 
 def enclosing_run(path: str | Path) -> Path | None:

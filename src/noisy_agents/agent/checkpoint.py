@@ -21,6 +21,7 @@ from noisy_agents.config import TrainConfig
 from noisy_agents.envs import env_seeds
 from noisy_agents.envs.replay import is_record
 from noisy_agents.errors import UserError
+from noisy_agents.resolution import config_differences
 
 #: What a resume that cannot replay its envs still continues.
 RESUMED_EPISODES = (
@@ -32,7 +33,7 @@ RESUMED_EPISODES = (
 def check_same_config(config: TrainConfig, state: dict[str, Any]) -> None:
     """Refuse a checkpoint made with another config than the resuming run's."""
     try:
-        changed = config.differences(TrainConfig.from_saved(state["config"]))
+        changed = config_differences(config, TrainConfig.from_dict(state["config"]))
     except (UserError, TypeError):
         changed = ["(unreadable)"]
     if changed:

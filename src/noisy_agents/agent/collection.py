@@ -1,7 +1,8 @@
-"""Collecting a rollout: the policy (or uniform random actions) steps the envs ``T`` times.
+"""Collecting a rollout: an actor steps the envs ``T`` times.
 
-The policy acts as a :class:`~noisy_agents.agent.networks.PolicyActor`, uniform actions come
-from a :class:`~noisy_agents.intrinsic.actors.UniformActor`. Steps are recorded by the same
+The actor is the trainer's: the policy as a :class:`~noisy_agents.agent.networks.PolicyActor`,
+or a :class:`~noisy_agents.intrinsic.actors.UniformActor` for a rollout acted at random. Steps
+are recorded by the same
 :class:`~noisy_agents.intrinsic.recorder.TransitionRecorder` that every loop feeding a reward
 module uses, into the trainer's preallocated :class:`Rollout`.
 """
@@ -14,9 +15,9 @@ import numpy as np
 import torch
 from gymnasium.vector import VectorEnv
 
-from noisy_agents.agent.networks import ActorCritic, PolicyActor
+from noisy_agents.agent.networks import ActorCritic
 from noisy_agents.agent.rollout import Rollout
-from noisy_agents.intrinsic.actors import Actor, UniformActor
+from noisy_agents.intrinsic.actors import Actor
 from noisy_agents.intrinsic.recorder import TransitionRecorder
 
 
@@ -26,22 +27,22 @@ class RolloutCollector:
 
     Args:
         envs: the vector env.
+        policy: whose extrinsic value bootstraps a time-limit end, whoever acted.
         device: the policy's device.
-        action_rng: the random-policy reference's actions.
-        extrinsic_gamma: the extrinsic stream's discount, to bootstrap time-limit ends from
-            the policy's value (``None``: no extrinsic stream).
+        extrinsic_gamma: the extrinsic stream's discount (``None``: no extrinsic stream, and
+            no bootstraps).
     """
 
     def __init__(
         self,
         envs: VectorEnv,
+        policy: ActorCritic,
         device: torch.device,
-        action_rng: np.random.Generator,
         extrinsic_gamma: float | None,
     ) -> None:
         self.envs = envs
+        self.policy = policy
         self.device = device
-        self.uniform = UniformActor(int(envs.single_action_space.n), action_rng)
         self.extrinsic_gamma = extrinsic_gamma
         self.recorder = TransitionRecorder.for_env(envs)
 
@@ -55,11 +56,11 @@ class RolloutCollector:
         """The envs stand at ``observation`` (after a reset or a replay)."""
         self.recorder.start(observation)
 
-    def collect(self, rollout: Rollout, policy: ActorCritic | None) -> list[dict[str, Any]]:
-        """Fill ``rollout`` with ``T`` steps of every env, acting with ``policy`` (``None``:
-        uniformly at random); returns the episodes that ended, in order, each as its step
-        ``t``, ``env_index``, ``extrinsic_return``, ``length`` and the env's own counters."""
-        actor: Actor = self.uniform if policy is None else PolicyActor(policy, device=self.device)
+    def collect(self, rollout: Rollout, actor: Actor) -> list[dict[str, Any]]:
+        """Fill ``rollout`` with ``T`` steps of every env, acting with ``actor`` (its
+        log-probabilities and values are kept where it gives them); returns the episodes that
+        ended, in order, each as its step ``t``, ``env_index``, ``extrinsic_return``,
+        ``length`` and the env's own counters."""
         episodes: list[dict[str, Any]] = []
         for t in range(len(rollout.actions)):
             image, sound = self.observation
@@ -86,7 +87,7 @@ class RolloutCollector:
                 episodes.append(self._episode(t, env_index, info))
                 if truncated[env_index] and not terminated[env_index]:
                     rollout.bootstraps[t, env_index] = self._bootstrap(
-                        policy, step.next_observations[env_index]
+                        step.next_observations[env_index]
                     )
         return episodes
 
@@ -105,11 +106,11 @@ class RolloutCollector:
                 episode[name] = values[env_index].item()
         return episode
 
-    def _bootstrap(self, policy: ActorCritic | None, final_image: torch.Tensor) -> float:
+    def _bootstrap(self, final_image: torch.Tensor) -> float:
         """A time limit is not a real end: ``gamma_ext * V_ext(final observation)``. A game
         that ended on the time limit's last step did end (terminated): nothing follows it."""
-        if self.extrinsic_gamma is None or policy is None:
+        if self.extrinsic_gamma is None:
             return 0.0
         with torch.no_grad():
-            value = policy.values(final_image[None].to(self.device))["ext"].item()
+            value = self.policy.values(final_image[None].to(self.device))["ext"].item()
         return self.extrinsic_gamma * value

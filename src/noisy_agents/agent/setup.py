@@ -23,13 +23,14 @@ from gymnasium.vector import VectorEnv
 from noisy_agents import OPENMP_CHOSEN
 from noisy_agents.agent.checkpoint import seed_everything
 from noisy_agents.agent.collection import RolloutCollector
-from noisy_agents.agent.networks import ActorCritic
+from noisy_agents.agent.networks import ActorCritic, PolicyActor
 from noisy_agents.agent.ppo import PPOSettings, ValueStream
 from noisy_agents.agent.rollout import Rollout
 from noisy_agents.allocator import keep_freed_memory
 from noisy_agents.config import TrainConfig
 from noisy_agents.envs import available_cores, make, make_single_env
 from noisy_agents.errors import UserError
+from noisy_agents.intrinsic.actors import UniformActor
 from noisy_agents.intrinsic.pipeline import IntrinsicRewardPipeline
 from noisy_agents.intrinsic.protocol import EnvSpec
 from noisy_agents.nn import select_device
@@ -99,6 +100,9 @@ class TrainingParts:
     generator: torch.Generator
     #: The actions of rollouts acted at random (the warm-up, the random-policy reference).
     action_rng: np.random.Generator
+    #: Who acts in a rollout: the policy, or uniform actions from ``action_rng``.
+    policy_actor: PolicyActor
+    uniform_actor: UniformActor
     collector: RolloutCollector
 
 
@@ -157,9 +161,9 @@ def build_training(
         ),
         generator=torch.Generator().manual_seed(config.seed),
         action_rng=action_rng,
-        collector=RolloutCollector(
-            envs, device, action_rng, extrinsic.gamma if extrinsic else None
-        ),
+        policy_actor=PolicyActor(policy, device=device),
+        uniform_actor=UniformActor(spec.num_actions, action_rng),
+        collector=RolloutCollector(envs, policy, device, extrinsic.gamma if extrinsic else None),
     )
 
 

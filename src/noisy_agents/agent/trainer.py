@@ -37,10 +37,11 @@ from noisy_agents.agent.setup import build_training
 from noisy_agents.agent.sinks import Progress, TrainingLog
 from noisy_agents.config import TrainConfig
 from noisy_agents.errors import UserError
-from noisy_agents.intrinsic.pipeline import NonFiniteError, clip_extrinsic
+from noisy_agents.intrinsic.pipeline import NonFiniteError, clip_extrinsic, logged_scalars
 from noisy_agents.intrinsic.protocol import Transitions
 from noisy_agents.nn import FRAME_DTYPES
 from noisy_agents.provenance import resume_record, run_provenance
+from noisy_agents.resolution import resolve_config
 from noisy_agents.runs import RunDirectory
 
 
@@ -60,7 +61,7 @@ class Trainer:
         :func:`noisy_agents.envs.make`'s do, autoreset SAME_STEP) instead of one made from
         ``config.env``."""
         config.validate()
-        self.config = config = config.resolved()
+        self.config = config = resolve_config(config)
         self.run = run
         parts = build_training(config, run, envs)
         self._lock = parts.lock
@@ -68,6 +69,7 @@ class Trainer:
         self.rewards, self.streams = parts.rewards, parts.streams
         self.policy, self.optimizer, self.ppo = parts.policy, parts.optimizer, parts.ppo
         self.generator, self.action_rng = parts.generator, parts.action_rng
+        self.policy_actor, self.uniform_actor = parts.policy_actor, parts.uniform_actor
         self.collector = parts.collector
         self.update = 0
         self.global_step = 0
@@ -119,7 +121,8 @@ class Trainer:
 
                 # 1. Collect a rollout, with the policy or at random as the module asks.
                 acting_randomly = self.rewards.module.acting_randomly
-                episodes = self.collector.collect(rollout, None if acting_randomly else self.policy)
+                actor = self.uniform_actor if acting_randomly else self.policy_actor
+                episodes = self.collector.collect(rollout, actor)
                 start_step = self.global_step
                 self.global_step += T * E
                 for episode in episodes:
@@ -128,8 +131,7 @@ class Trainer:
                 # 2. Intrinsic rewards of the rollout, then the reward module learns from it.
                 batch = rollout.transitions()
                 intrinsic_raw, intrinsic = self.rewards.rewards(batch)
-                reward_losses = self.rewards.learn(batch)
-                module_metrics = self.rewards.module.metrics()
+                reward_scalars = logged_scalars(self.rewards.module, self.rewards.learn(batch))
 
                 # 3. Advantages and PPO, unless the rollout was acted at random.
                 losses: dict[str, float] = {}
@@ -148,9 +150,8 @@ class Trainer:
                     "warmup_steps": self.warmup_steps,
                     "intrinsic_reward_mean": intrinsic_raw.mean().item(),
                     "extrinsic_return_mean": self.log.mean_return,
-                    **module_metrics,
+                    **reward_scalars,
                     **losses,
-                    **{f"reward/{k}": v for k, v in reward_losses.items()},
                 }
                 self.log.update(row, self.global_step)
                 periodic = (
@@ -166,7 +167,12 @@ class Trainer:
                             rollout.sounds, intrinsic_raw, self.spec.sample_rate, self.global_step
                         )
                 progress.show(
-                    self.update, self.global_step, T * E, steps_per_second, module_metrics, self.log
+                    self.update,
+                    self.global_step,
+                    T * E,
+                    steps_per_second,
+                    self.rewards.module.metrics(),
+                    self.log,
                 )
             self.run.mark_finished(self.global_step)
         except (NonFiniteError, FloatingPointError) as exc:

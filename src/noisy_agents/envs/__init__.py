@@ -21,6 +21,7 @@ import numpy as np
 from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv, VectorEnv
 
 from noisy_agents.checks import fits_type, type_name
+from noisy_agents.config import VECTORIZATION_MODES
 from noisy_agents.envs.counters import EpisodeCounters
 from noisy_agents.envs.doom import DOOM_SCENARIOS
 from noisy_agents.envs.families import (
@@ -65,7 +66,6 @@ PAPER_GAMES: tuple[str, ...] = (
     "Pitfall",
     "Gravitar",
 )
-VECTORIZATION_MODES = ("sync", "async", "shards")
 #: ``make``'s default: no processes. Training defaults to ``"shards"`` (see ``envs/sharded.py``).
 DEFAULT_VECTORIZATION = "sync"
 

@@ -48,7 +48,11 @@ from noisy_agents.intrinsic.actors import Actor, UniformActor  # noqa: E402
 from noisy_agents.intrinsic.recorder import TransitionRecorder  # noqa: E402
 from noisy_agents.rewards.aep.clusters import OnlineSoundClusters  # noqa: E402
 from noisy_agents.rewards.aep.method import AEPOptions  # noqa: E402
-from noisy_agents.rewards.aep.targets import CLIPS_PER_EVENT, event_classes  # noqa: E402
+from noisy_agents.rewards.aep.targets import (  # noqa: E402
+    CLIPS_PER_EVENT,
+    event_classes,
+    nearest_event,
+)
 
 #: The texture features' level gate (``SoundTextures.gate_db``): quieter clips count as silence.
 GATE_DB = -45.0
@@ -354,8 +358,7 @@ def _feature_space(recording: SoundRecording, seed: int) -> tuple[np.ndarray, in
         list(extractor.feature_names), NOVELTY_THRESHOLD, MAX_CLUSTERS, T * E, seed
     )
     clusters.observe(features)
-    space = clusters.space
-    standardised = (torch.from_numpy(features) - space.mean().float()) * space.scale().float()
+    standardised = clusters.space.standardise(torch.from_numpy(features))
     return standardised.numpy().reshape(T, E, -1), len(clusters.centres)
 
 
@@ -372,8 +375,9 @@ def _event_classes(
     T, E = recording.actions.shape
     standardised = features.reshape(T * E, -1)
     centres = event_classes(standardised, online_clusters, MAX_EVENTS, seed)
-    distances = torch.cdist(torch.from_numpy(standardised), torch.from_numpy(centres)).numpy()
-    labels = distances.argmin(1)
+    clips, centre_rows = torch.from_numpy(standardised), torch.from_numpy(centres)
+    labels = nearest_event(clips, centre_rows).numpy()
+    distances = torch.cdist(clips, centre_rows).numpy()
     spreads = np.array(
         [
             np.sqrt(np.mean(distances[labels == k, k] ** 2)) if (labels == k).any() else 0.0

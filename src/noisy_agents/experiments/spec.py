@@ -40,6 +40,7 @@ from noisy_agents.config import TrainConfig
 from noisy_agents.envs import make_single_env, resolve_env_name
 from noisy_agents.errors import UserError
 from noisy_agents.experiments.aggregate import METRICS
+from noisy_agents.resolution import config_differences
 from noisy_agents.rewards import check_reward_options, reward_class
 
 FORMAT_VERSION = 1
@@ -135,7 +136,7 @@ def reusable_run(out_dir: Path, sweep: Sweep, run: RunSpec) -> Path | None:
         if other.finished_steps() is None:
             continue
         try:
-            same = not run.config.differences(other.config())
+            same = not config_differences(run.config, other.config())
         except UserError:  # unreadable config: not this run
             same = False
         if same:

@@ -37,8 +37,9 @@ import ray
 from noisy_agents.config import TrainConfig
 from noisy_agents.errors import UserError, stop_on_sigterm
 from noisy_agents.experiments.spec import RunSpec, Sweep, reusable_run
+from noisy_agents.resolution import continue_run
 from noisy_agents.rewards import reward_import_root
-from noisy_agents.runs import RunDirectory, continue_run
+from noisy_agents.runs import RunDirectory
 
 ERROR_FILE = "error.txt"
 #: One JSON line per attempt of a run: where and when it started, how it ended.

@@ -64,6 +64,11 @@ class SoundFeatureSpace:
         """The features' running mean, as a tensor."""
         return self.standardizer.mean
 
+    def standardise(self, features: torch.Tensor) -> torch.Tensor:
+        """``features`` in the space as it stands now, in float32 (phase 2 freezes the same
+        mean and scale: :meth:`~noisy_agents.rewards.aep.targets.Target.start`)."""
+        return (features - self.mean().float()) * self.scale().float()
+
 
 class OnlineSoundClusters:
     """Phase 1's online clustering in a :class:`SoundFeatureSpace`, with a bounded reservoir of

@@ -248,6 +248,11 @@ class Target(ABC):
         return {}
 
 
+def nearest_event(features: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:
+    """Each clip's event class: the index of its nearest centre (both in the frozen space)."""
+    return torch.cdist(features, centres).argmin(dim=1)
+
+
 #: How AEP chooses K, the number of event classes (``event_count``).
 EVENT_COUNT_RULES = ("clusters", "silhouette")
 #: Clips the silhouette criterion scores (a uniform subsample: its cost grows with the square).
@@ -362,8 +367,7 @@ class EventClasses(Target):
 
     @override
     def _targets(self, features: torch.Tensor) -> torch.Tensor:
-        """The nearest K-means centre."""
-        return torch.cdist(features, self.event_centres).argmin(dim=1)
+        return nearest_event(features, self.event_centres)
 
     @override
     def _errors(self, outputs: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
