@@ -70,7 +70,7 @@ def main() -> None:
                 start = time.perf_counter()
                 module.compute(fresh(batch))
                 module.update(fresh(batch))
-                if not module.random_actions:
+                if not module.warming_up:
                     seconds[precision].append(time.perf_counter() - start)
         rewards = {p: m.compute(fresh(held_out)) for p, m in modules.items()}
         one_pass = build(method, spec, "bfloat16")

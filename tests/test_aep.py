@@ -27,7 +27,7 @@ from noisy_agents.rewards import (
     random_transitions,
     reward_options,
 )
-from noisy_agents.rewards.aep.clusters import Collector
+from noisy_agents.rewards.aep.clusters import NoveltyCollection
 from noisy_agents.rewards.aep.method import COLLECT, PREDICT, AEPFamily, AEPOptions, DeafPhaseError
 from noisy_agents.runs import RunDirectory
 
@@ -211,13 +211,13 @@ def test_a_bfloat16_classifier_rewards_as_a_float32_one_does(frostbite_batches):
 def test_random_collection_acts_at_random_in_phase_one_only_and_warms_up_nothing():
     rng = np.random.default_rng(2)
     module = make_reward("aep-random-collection", SPEC, CPU, seed=0, collect_steps=128)
-    assert module.acting_randomly and not module.random_actions
+    assert module.acting_randomly and not module.warming_up
     batch = synthetic_batch(rng)
     module.compute(batch)
     module.update(batch)
     assert module.metrics()["phase"] == PREDICT and not module.acting_randomly
     aep = make_reward("aep", SPEC, CPU)
-    assert not aep.acting_randomly and not aep.random_actions
+    assert not aep.acting_randomly and not aep.warming_up
 
 
 class SilentRoom(TinyHearingEnv):
@@ -291,7 +291,7 @@ def test_a_method_whose_options_are_not_its_parts_options_is_refused():
 
         class NoveltyWithABudget(AEPFamily):  # would accept AEP's options, using phase 1's
             Options = AEPOptions
-            phase_one = Collector
+            phase_one = NoveltyCollection
             phase_two = None
 
 

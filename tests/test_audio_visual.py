@@ -65,7 +65,7 @@ def test_the_discriminator_learns_which_sound_follows_which_action(
     rng = np.random.default_rng(0)
     module = make_reward("audio-visual", SPEC, CPU, seed=0, audio_features=audio_features, **SMALL)
     module.update(heard_batch(rng))  # the warm-up: frame statistics only
-    assert not module.random_actions
+    assert not module.warming_up
     probe = heard_batch(rng)
     first_reward = module.compute(probe).mean().item()
     for _ in range(updates):

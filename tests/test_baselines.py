@@ -62,10 +62,10 @@ def small(name: str, seed: int, spec: EnvSpec) -> IntrinsicReward:
 def warmed_up(name: str, spec: EnvSpec, batch: Transitions, seed: int = 0) -> IntrinsicReward:
     """A module past its random-action warm-up (one 64-step batch, which only fits statistics)."""
     module = small(name, seed, spec)
-    assert module.random_actions
+    assert module.warming_up
     assert torch.equal(module.compute(batch), torch.zeros(len(batch)))
     assert module.update(batch) == {}
-    assert not module.random_actions
+    assert not module.warming_up
     return module
 
 
@@ -123,7 +123,7 @@ def test_state_survives_a_checkpoint(name: str, game: tuple[Transitions, EnvSpec
     buffer.seek(0)
     restored = small(name, 1, spec)
     restored.load_state_dict(torch.load(buffer, weights_only=True))
-    assert not restored.random_actions
+    assert not restored.warming_up
     assert torch.equal(restored.compute(batch), module.compute(batch))
     # Optimiser and minibatch order come back too: training goes on identically.
     assert restored.update(batch) == module.update(batch)

@@ -113,7 +113,7 @@ def test_state_dict_round_trip_continues_the_same(name, pong):
     assert got_metrics.keys() == expected_metrics.keys()
     for key, value in expected_metrics.items():
         assert got_metrics[key] == pytest.approx(value, rel=1e-5, abs=1e-6), key
-    assert restored.random_actions == trained.random_actions
+    assert restored.warming_up == trained.warming_up
     assert restored.acting_randomly == trained.acting_randomly
     assert restored.reward_stage == trained.reward_stage
     # The next rollout too: the optimiser and generators came back with the weights.
@@ -127,14 +127,14 @@ def test_warm_up_lasts_the_declared_budget(name, pong):
     batch, spec = pong
     module = make_reward(name, spec, "cpu", seed=0, **tiny(name, init_steps=2 * len(batch)))
     rollouts = 0
-    while module.random_actions and rollouts < MAX_ROLLOUTS:
+    while module.warming_up and rollouts < MAX_ROLLOUTS:
         rollout(module, copy_of(batch))  # as IntrinsicRewardPipeline.warm_up feeds it
         rollouts += 1
     expected = 2 if "init_steps" in REWARDS[name].Options.defaults() else 0
     assert rollouts == expected
-    assert not module.random_actions
+    assert not module.warming_up
     rollout(module, copy_of(batch))
-    assert not module.random_actions, "asked for a warm-up again after it ended"
+    assert not module.warming_up, "asked for a warm-up again after it ended"
 
 
 @pytest.mark.parametrize("name", METHODS)

@@ -137,7 +137,7 @@ def test_baselines_warm_up_on_as_many_random_steps_as_aep_collects(name):
     )
     module = make_reward(name, spec, CPU, feature_dim=32, hidden_dim=32)
     warm_up_rollouts = 0
-    while module.random_actions:
+    while module.warming_up:
         module.update(rollout)
         warm_up_rollouts += 1
     assert warm_up_rollouts == 10

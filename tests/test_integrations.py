@@ -97,7 +97,7 @@ def test_sb3_a2c_with_rnd_adds_intrinsic_to_extrinsic_rewards():
     model.learn(96, callback=callback)
     # RND's warm-up (a 32-step rollout of random actions) ran before SB3's step 0: SB3 trained
     # on its 96 steps, 3 rollouts, 3 updates, as it would with any other method.
-    assert callback.module.warmup_steps == 32 and not callback.module.random_actions
+    assert callback.module.warmup_steps == 32 and not callback.module.warming_up
     assert model.num_timesteps == 96 and model._n_updates == 3
     assert len(model.ep_info_buffer) >= 2  # episodes of 20 steps reached SB3's monitor
     assert np.isfinite(model.rollout_buffer.rewards).all()
@@ -159,7 +159,7 @@ def test_vector_wrapper_gives_a_reward_every_step_and_learns_every_n():
         reward_options={"init_steps": 16, "feature_dim": 32, "hidden_dim": 32},
     )
     envs.reset(seed=0)  # runs RND's 16-step warm-up first: random actions, before step 0
-    assert not envs.module.random_actions and envs.module.warmup_steps == 16
+    assert not envs.module.warming_up and envs.module.warmup_steps == 16
     learned, rewards = [], []
     for step in range(1, 33):
         _, reward, _, _, info = envs.step(envs.action_space.sample())

@@ -4,10 +4,9 @@ By default glibc serves every allocation above a threshold (128 KB, rising to at
 big blocks are freed) with its own ``mmap`` and hands it back to the kernel when freed, and it
 returns freed memory at the top of its heap above 128 KB too. A PPO minibatch allocates and
 frees tens of activation and gradient tensors of 1-30 MB, so every minibatch faulted in (and
-the kernel zeroed) fresh pages again: 13,000 page faults per forward and backward pass of the
-policy. Serving allocations up to 32 MB from the heap and keeping up to 1 GB of freed memory
-there cut that to under 1,000 and made ``ppo`` training 11% faster in ``noisy-agents bench``,
-with the same peak memory (``BENCHMARKS.md``).
+the kernel zeroed) fresh pages again. Serving allocations up to 32 MB from the heap and keeping
+up to 1 GB of freed memory there ends most of those page faults, at the same peak memory
+(``tests/test_allocator.py`` counts them; ``BENCHMARKS.md`` has the speed).
 """
 
 from __future__ import annotations

@@ -291,8 +291,8 @@ class RunDirectory:
         Only periodic checkpoints are forced to disk (``fsync``): a process that dies leaves
         ``latest.pt`` whole in the page cache, and if the machine itself goes down before
         the kernel wrote it, :meth:`load_checkpoint` falls back to the newest periodic one.
-        Syncing ``latest.pt`` after every update cost 80-400 ms of Disagreement's 4.6 s
-        iteration (191 MB)."""
+        Syncing ``latest.pt`` after every update took a noticeable share of a large module's
+        iteration (``BENCHMARKS.md``, "What was changed")."""
         try:
             with stops_deferred():
                 _atomic_torch_save(state, self.latest_checkpoint, durable=False)

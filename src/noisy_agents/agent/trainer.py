@@ -211,7 +211,7 @@ class Trainer:
         )
         if self.warmup_steps:
             self.collector.start(self.envs.reset()[0])
-        if self.rewards.module.random_actions:
+        if self.rewards.module.warming_up:
             raise UserError(f"method '{config.method}' still asks for random actions")
         self.run.write_provenance(run_provenance(config, self.device, self.warmup_steps))
 

@@ -10,8 +10,8 @@ and sticky-action generators, time limits, episode statistics, ringing impact so
 code that built it.
 
 A segment ends at the first episode start after :data:`SEGMENT_STEPS` agent steps, so a replay
-is at most that many steps plus an episode, and an Atari game reloads its ROM (97-103 ms, where a
-plain reset takes 4-7 ms; same script) once per segment rather than once per episode.
+is at most that many steps plus an episode, and an Atari game reloads its ROM (many times the
+cost of a plain reset: ``BENCHMARKS.md``) once per segment rather than once per episode.
 
 ViZDoom replays its images but not quite its sound (its OpenAL mixer carries state across
 episodes), so Doom envs say ``metadata["not_replayable"]`` and a resumed Doom run plays fresh

@@ -121,7 +121,7 @@ class IntrinsicRewardPipeline:
     ) -> int:
         """Feed the module random-action rollouts of ``rollout_steps`` steps per env
         (``compute`` then ``update``, as in training) for as long as its
-        :attr:`~noisy_agents.intrinsic.protocol.IntrinsicReward.random_actions` asks for them;
+        :attr:`~noisy_agents.intrinsic.protocol.IntrinsicReward.warming_up` asks for them;
         returns the agent steps this took (0 for a module that needs none).
 
         After a warm-up the envs are reset with the seeds
@@ -131,10 +131,10 @@ class IntrinsicRewardPipeline:
         warm-up took them.
         """
         steps = 0
-        if not self.module.random_actions:
+        if not self.module.warming_up:
             return steps
         observation, _ = envs.reset()
-        while self.module.random_actions:
+        while self.module.warming_up:
             batch, observation = random_rollout(envs, rollout_steps, rng, observation)
             self.module.compute(batch)
             self.module.update(batch)

@@ -7,7 +7,7 @@ A trainer calls, once per rollout::
 
 and checkpoints ``module.state_dict()``. A loop that needs a reward every step may call
 ``compute`` on each step's transitions and ``update`` on their concatenation every N steps
-(``noisy_agents.integrations.vector``); every module supports both. ``module.random_actions``
+(``noisy_agents.integrations.vector``); every module supports both. ``module.warming_up``
 asks for rollouts of uniformly random actions *before* training starts (a warm-up of
 statistics), which every loop runs through
 :meth:`~noisy_agents.intrinsic.pipeline.IntrinsicRewardPipeline.warm_up` and never charges to the
@@ -189,7 +189,7 @@ class IntrinsicReward(ABC):
         """Train the module's models on ``batch``; returns losses and other scalars to log."""
 
     @property
-    def random_actions(self) -> bool:
+    def warming_up(self) -> bool:
         """True while the module wants random-action rollouts before training starts (its
         warm-up, which :meth:`~noisy_agents.intrinsic.pipeline.IntrinsicRewardPipeline.warm_up`
         runs); must become False after finitely many rollouts."""
@@ -199,7 +199,7 @@ class IntrinsicReward(ABC):
     def acting_randomly(self) -> bool:
         """True while the agent's own steps are uniformly random actions, inside the budget and
         scored, with no PPO update on them: throughout for the random-policy reference
-        (``random``), in phase 1 for ``aep-random-collection``. Unlike :attr:`random_actions`,
+        (``random``), in phase 1 for ``aep-random-collection``. Unlike :attr:`warming_up`,
         these steps are the run's own. Loops that cannot act at random refuse such a module
         (:func:`~noisy_agents.intrinsic.pipeline.require_policy_learning`)."""
         return not self.trains_policy

@@ -33,7 +33,7 @@ def channels_last_float(images: torch.Tensor, dtype: torch.dtype) -> torch.Tenso
     """A copy of integer images ``(N, C, H, W)`` in float ``dtype`` and channels-last memory.
 
     Transposed first, then converted: the transposing copy then moves one byte per value
-    instead of four (1,032 uint8 frames: 52 -> 40 ms, the same values).
+    instead of four, for the same values (timed in ``BENCHMARKS.md``, "What was changed").
     """
     return images.contiguous(memory_format=torch.channels_last).to(dtype)
 
@@ -44,8 +44,8 @@ class FloatFrames:
     (say, already normalised ones) keep their values; only their memory becomes channels-last.
 
     Rows are gathered from an ``(N, H, W, C)`` view, whose rows are contiguous, so a minibatch
-    comes out channels-last with no second copy (``benchmarks/bench_update.py``: 3.1 ms per 256
-    frames, against 18.3 ms converting each minibatch).
+    comes out channels-last with no second copy (``benchmarks/bench_update.py`` times it against
+    converting each minibatch).
     """
 
     def __init__(self, frames: torch.Tensor, device: torch.device | None = None) -> None:

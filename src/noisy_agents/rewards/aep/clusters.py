@@ -6,9 +6,9 @@ compared with online cluster centres; its novelty is the distance to the nearest
 cluster, otherwise it moves its nearest centre. A reservoir keeps a uniform sample of the clips
 for phase 2 to define its targets on.
 
-A :class:`Collector` holds the clusters: the policy acts and learns from their novelty (AEP's
-phase 1), or, as a :class:`RandomCollector`, uniformly random actions collect the clips in the
-agent's first steps, with no policy update (the ``aep-random-collection`` ablation).
+A :class:`NoveltyCollection` holds the clusters: the policy acts and learns from their novelty
+(AEP's phase 1), or, as a :class:`RandomCollection`, uniformly random actions collect the clips
+in the agent's first steps, with no policy update (the ``aep-random-collection`` ablation).
 """
 
 from __future__ import annotations
@@ -190,7 +190,7 @@ class CollectionOptions(RewardOptions):
             raise UserError(f"features must be one of {known}, got '{self.features}'")
 
 
-class Collector:
+class NoveltyCollection:
     """Phase 1, novelty-driven: the policy acts, every clip joins the online clusters, and the
     reward is its novelty (AEP's phase 1, and all of ``sound-novelty``)."""
 
@@ -226,7 +226,7 @@ class Collector:
         return torch.from_numpy(novelty)
 
 
-class RandomCollector(Collector):
+class RandomCollection(NoveltyCollection):
     """Phase 1 by uniformly random actions, inside the budget, clustered as AEP clusters them
     (the ``aep-random-collection`` ablation: the same steps counted, no PPO update in phase 1,
     phase 2 from the same step as AEP's)."""

@@ -1,9 +1,9 @@
 """Auditory Event Prediction (the paper's method) and its ablations, composed of two parts.
 
-Phase 1 (sound clustering, a :class:`~noisy_agents.rewards.aep.clusters.Collector`): each new
-clip joins online clusters of the clips heard so far, and its reward is its distance to the
-nearest centre; the policy acts on that reward, or random actions collect the clips before
-training starts. Phase 1 ends after ``collect_steps`` (whole rollouts: 10,240 clips at the
+Phase 1 (sound clustering, a :class:`~noisy_agents.rewards.aep.clusters.NoveltyCollection`): each
+new clip joins online clusters of the clips heard so far, and its reward is its distance to the
+nearest centre; the policy acts on that reward, or random actions collect the clips in the
+agent's own first steps (scored, with no PPO update on them). Phase 1 ends after ``collect_steps`` (whole rollouts: 10,240 clips at the
 defaults), or, if ``patience_steps`` is set, once the number of clusters has not grown for that
 long. A phase 1 that heard fewer than two distinct sounds stops the run
 (:class:`DeafPhaseError`): its event classes would be one, and the reward zero for the rest of
@@ -37,8 +37,8 @@ from typing_extensions import override
 
 from noisy_agents.errors import UserError
 from noisy_agents.intrinsic.protocol import EnvSpec, IntrinsicReward, Transitions
-from noisy_agents.rewards.aep.clusters import CollectionOptions, Collector, RandomCollector
-from noisy_agents.rewards.aep.regression import SoundFeatures
+from noisy_agents.rewards.aep.clusters import CollectionOptions, NoveltyCollection, RandomCollection
+from noisy_agents.rewards.aep.regression import SoundFeatureTarget
 from noisy_agents.rewards.aep.targets import (
     EventClasses,
     EventClassOptions,
@@ -74,7 +74,7 @@ class AEPFamily(IntrinsicReward):
 
     Options: ClassVar[type[CollectionOptions]]
     #: Who collects phase 1's clips (the policy on their novelty, or random actions).
-    phase_one: ClassVar[type[Collector]]
+    phase_one: ClassVar[type[NoveltyCollection]]
     #: What phase 2 predicts; None: phase 1 never ends.
     phase_two: ClassVar[type[Target] | None]
     uses_sound = True
@@ -225,7 +225,7 @@ class AuditoryEventPrediction(AEPFamily):
     (:class:`AEPOptions`, ``docs/aep.md``)."""
 
     Options = AEPOptions
-    phase_one = Collector
+    phase_one = NoveltyCollection
     phase_two = EventClasses
 
 
@@ -235,18 +235,18 @@ class AEPRandomCollection(AEPFamily):
     then AEP's phase 2 from the same step, with the same updates."""
 
     Options = AEPOptions
-    phase_one = RandomCollector
+    phase_one = RandomCollection
     phase_two = EventClasses
 
 
 @register("sound-regression")
 class SoundRegression(AEPFamily):
     """Ablation: AEP's phase 1, then phase 2 regresses the clip's sound features
-    (:class:`~noisy_agents.rewards.aep.regression.SoundFeatures`)."""
+    (:class:`~noisy_agents.rewards.aep.regression.SoundFeatureTarget`)."""
 
     Options = SoundRegressionOptions
-    phase_one = Collector
-    phase_two = SoundFeatures
+    phase_one = NoveltyCollection
+    phase_two = SoundFeatureTarget
 
 
 @register("sound-novelty")
@@ -254,5 +254,5 @@ class SoundNovelty(AEPFamily):
     """Ablation: phase 1's cluster-distance reward for the whole run (no phase 2)."""
 
     Options = CollectionOptions
-    phase_one = Collector
+    phase_one = NoveltyCollection
     phase_two = None

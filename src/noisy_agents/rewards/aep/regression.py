@@ -8,7 +8,7 @@ from typing_extensions import override
 from noisy_agents.rewards.aep.targets import Target
 
 
-class SoundFeatures(Target):
+class SoundFeatureTarget(Target):
     """The ``sound-regression`` target: the sound features of the clip a step produces, not its
     event class.
 

@@ -231,8 +231,7 @@ class FeatureDynamicsReward(PredictionReward):
 
         The values of ``(frames.float() - mean) / std``, made by one converting copy and two
         in-place passes instead of two temporaries and then the encoder's channels-last copy;
-        the mean is made channels-last too, so that the subtraction reads both alike (1,032
-        frames: 25 -> 6 ms).
+        the mean is made channels-last too, so that the subtraction reads both alike.
         """
         stats = self.statistics["observations"]
         std = stats.var.sqrt().mean().float()

@@ -78,7 +78,7 @@ class PredictionReward(IntrinsicReward):
     """Base of the baselines: warm-up, training loop, chunked rewards, sound inputs, checkpoints.
 
     The rollouts of the first ``init_steps`` agent steps are collected by a uniform random policy
-    (:attr:`random_actions`) and only fit normalisation statistics (their rewards are zero), as
+    (:attr:`warming_up`) and only fit normalisation statistics (their rewards are zero), as
     large-scale curiosity and RND initialise their observation statistics from a random agent
     (one rollout is too few: pixels that rarely change get a std near 0 and saturate).
     Subclasses build their networks inside :meth:`seeded`, pass them to :meth:`_setup`, and
@@ -133,18 +133,14 @@ class PredictionReward(IntrinsicReward):
             self.networks[name].requires_grad_(False)
         trainable = [p for p in self.networks.parameters() if p.requires_grad]
         # fused: one multi-threaded kernel per tensor instead of about ten single-threaded ones;
-        # the same update rule (as the PPO optimiser), 3-5x faster a step on these models.
+        # the same update rule (as the PPO optimiser), a fraction of the time (BENCHMARKS.md).
         self.optimizer = torch.optim.Adam(trainable, lr=self.options.learning_rate, fused=True)
 
     @property
+    @override
     def warming_up(self) -> bool:
         """True until ``init_steps`` agent steps have fitted the statistics."""
         return self.warmup_steps < self.options.init_steps
-
-    @property
-    @override
-    def random_actions(self) -> bool:
-        return self.warming_up
 
     def _fit_statistics(self, batch: Transitions, warmup: bool) -> None:
         """Fold ``batch`` into the running statistics; ``warmup`` tells if it is a random rollout.
