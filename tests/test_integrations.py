@@ -39,9 +39,10 @@ def tensorboard_tags(log_dir: Path) -> set[str]:
     return tags
 
 
-def test_sb3_ppo_with_aep_reaches_phase_two_and_logs_to_tensorboard(tmp_path):
+def tiny_sb3_aep(tmp_path) -> tuple[PPO, IntrinsicRewardCallback, HearingVecEnv]:
+    """SB3's PPO on two Frostbite envs, 32-step rollouts, AEP's callback at a tiny size, and
+    the envs."""
     env = HearingVecEnv("Frostbite", num_envs=2, seed=0)
-    callback = IntrinsicRewardCallback("aep", reward_options=TINY_AEP)
     model = PPO(
         "CnnPolicy",
         env,
@@ -52,6 +53,11 @@ def test_sb3_ppo_with_aep_reaches_phase_two_and_logs_to_tensorboard(tmp_path):
         device="cpu",
         tensorboard_log=str(tmp_path / "tb"),
     )
+    return model, IntrinsicRewardCallback("aep", reward_options=TINY_AEP), env
+
+
+def test_sb3_ppo_with_aep_reaches_phase_two_and_logs_to_tensorboard(tmp_path):
+    model, callback, env = tiny_sb3_aep(tmp_path)
     model.learn(128, callback=callback)
     assert callback.module.metrics()["phase"] == PREDICT  # phase 1 ended after 64 steps
     rewards = model.rollout_buffer.rewards
@@ -131,18 +137,7 @@ def test_sb3_and_our_trainer_end_phase_one_at_the_same_step_and_log_the_same_nam
     ours = train(tiny_config(tmp_path, steps=128, reward_options=TINY_AEP)).metrics_log().rows()
     # Each row holds the phase after its update: phase 1 ended with the first row in phase 2.
     phase_one_steps = next(int(r["global_step"]) for r in ours if float(r["phase"]) == PREDICT)
-    env = HearingVecEnv("Frostbite", num_envs=2, seed=0)
-    callback = IntrinsicRewardCallback("aep", reward_options=TINY_AEP)
-    model = PPO(
-        "CnnPolicy",
-        env,
-        n_steps=32,
-        batch_size=32,
-        n_epochs=1,
-        seed=0,
-        device="cpu",
-        tensorboard_log=str(tmp_path / "tb"),
-    )
+    model, callback, env = tiny_sb3_aep(tmp_path)
     model.learn(phase_one_steps, callback=callback)
     assert phase_one_steps == 64 and callback.module.metrics()["phase"] == PREDICT
     # What the callback logs beside SB3's own scalars is named as the trainer's columns.

@@ -104,6 +104,8 @@ class TrainingParts:
     policy_actor: PolicyActor
     uniform_actor: UniformActor
     collector: RolloutCollector
+    #: The tensors every rollout of the run is collected into.
+    rollout: Rollout
 
 
 def build_training(
@@ -164,6 +166,15 @@ def build_training(
         policy_actor=PolicyActor(policy, device=device),
         uniform_actor=UniformActor(spec.num_actions, action_rng),
         collector=RolloutCollector(envs, policy, device, extrinsic.gamma if extrinsic else None),
+        rollout=Rollout.empty(
+            config.rollout_steps,
+            config.num_envs,
+            spec.observation_shape,
+            spec.sound_samples,
+            tuple(s.head for s in streams),
+            device,
+            len(spec.sound_sources),
+        ),
     )
 
 

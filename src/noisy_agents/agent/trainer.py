@@ -70,7 +70,7 @@ class Trainer:
         self.policy, self.optimizer, self.ppo = parts.policy, parts.optimizer, parts.ppo
         self.generator, self.action_rng = parts.generator, parts.action_rng
         self.policy_actor, self.uniform_actor = parts.policy_actor, parts.uniform_actor
-        self.collector = parts.collector
+        self.collector, self.rollout = parts.collector, parts.rollout
         self.update = 0
         self.global_step = 0
         #: Random-action steps of the reward module's warm-up, before step 0 (not in global_step).
@@ -93,17 +93,8 @@ class Trainer:
     def train(self) -> Path:
         """Train until ``config.steps`` agent steps, then mark the run finished; returns the
         run directory."""
-        config = self.config
+        config, rollout = self.config, self.rollout
         T, E = config.rollout_steps, config.num_envs
-        rollout = Rollout.empty(
-            T,
-            E,
-            self.spec.observation_shape,
-            self.spec.sound_samples,
-            tuple(s.head for s in self.streams),
-            self.device,
-            len(self.spec.sound_sources),
-        )
         progress = Progress(config.steps, config.num_updates, self.global_step, config.progress)
         try:
             if self._resume is not None and not self.finished:  # a finished run trains nothing

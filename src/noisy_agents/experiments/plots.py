@@ -100,18 +100,28 @@ def plot_loaded_runs(
             drawn += _draw(ax, curve, colours[method])
         if not drawn:
             ax.text(0.5, 0.5, "no data yet", ha="center", va="center", transform=ax.transAxes)
-        ax.set_title(env)
-        ax.set_ylabel(Y_LABELS[panel_kind])
-        ax.set_xlabel("agent steps")
-        ax.xaxis.set_major_formatter(EngFormatter(sep=""))
-        ax.grid(alpha=0.3)
+        _label_curve_panel(ax, env, panel_kind)
     for ax in axes[len(envs) :]:
         ax.set_visible(False)
-    # One legend for the figure: a method has the same colour in every panel.
-    handles = [Line2D([], [], color=colours[m], linewidth=2, label=m) for m in methods]
     # About three legend entries fit under each panel's width.
-    legend_columns = min(len(methods), 3 * columns)
-    figure.legend(handles=handles, loc="outside lower center", ncol=legend_columns)
+    return _save_with_legend(figure, colours, methods, min(len(methods), 3 * columns), out)
+
+
+def _label_curve_panel(ax: Axes, title: str, kind: str) -> None:
+    """Title, axis labels and grid of a panel of curves over agent steps."""
+    ax.set_title(title)
+    ax.set_ylabel(Y_LABELS[kind])
+    ax.set_xlabel("agent steps")
+    ax.xaxis.set_major_formatter(EngFormatter(sep=""))
+    ax.grid(alpha=0.3)
+
+
+def _save_with_legend(
+    figure: Figure, colours: Mapping[str, str], methods: Sequence[str], columns: int, out: Path
+) -> Path:
+    """One legend for the figure (a method has the same colour in every panel), then the file."""
+    handles = [Line2D([], [], color=colours[m], linewidth=2, label=m) for m in methods]
+    figure.legend(handles=handles, loc="outside lower center", ncol=columns)
     with replaced_file(out) as partial:
         figure.savefig(partial, dpi=120)
     return out
@@ -146,19 +156,11 @@ def plot_counter_curves(
                     _draw(
                         ax, mean_curve([run_series(r, kind) for r in groups[(env, method)]]), colour
                     )
-            ax.set_title(f"{env}: {kind}")
-            ax.set_ylabel(Y_LABELS[kind])
-            ax.set_xlabel("agent steps")
-            ax.xaxis.set_major_formatter(EngFormatter(sep=""))
-            ax.grid(alpha=0.3)
+            _label_curve_panel(ax, f"{env}: {kind}", kind)
         for ax in row[len(kinds) :]:
             ax.set_visible(False)
     shown = [m for m in colours if any((env, m) in groups for env in rows)]
-    handles = [Line2D([], [], color=colours[m], linewidth=2, label=m) for m in shown]
-    figure.legend(handles=handles, loc="outside lower center", ncol=min(len(shown), 6))
-    with replaced_file(out) as partial:
-        figure.savefig(partial, dpi=120)
-    return out
+    return _save_with_legend(figure, colours, shown, min(len(shown), 6), out)
 
 
 def method_colours(runs: Sequence[RunData]) -> dict[str, str]:

@@ -3,11 +3,11 @@
 Phase 1 (sound clustering, a :class:`~noisy_agents.rewards.aep.clusters.NoveltyCollection`): each
 new clip joins online clusters of the clips heard so far, and its reward is its distance to the
 nearest centre; the policy acts on that reward, or random actions collect the clips in the
-agent's own first steps (scored, with no PPO update on them). Phase 1 ends after ``collect_steps`` (whole rollouts: 10,240 clips at the
-defaults), or, if ``patience_steps`` is set, once the number of clusters has not grown for that
-long. A phase 1 that heard fewer than two distinct sounds stops the run
-(:class:`DeafPhaseError`): its event classes would be one, and the reward zero for the rest of
-the run.
+agent's own first steps (scored, with no PPO update on them). Phase 1 ends after
+``collect_steps`` (whole rollouts: 10,240 clips at the defaults), or, if ``patience_steps`` is
+set, once the number of clusters has not grown for that long. A phase 1 that heard fewer than
+two distinct sounds stops the run (:class:`DeafPhaseError`): its event classes would be one, and
+the reward zero for the rest of the run.
 
 Phase 2 (a :class:`~noisy_agents.rewards.aep.targets.Target`): a network over the image and
 the action predicts the event class of the clip the step produces (K-means classes of phase 1's
