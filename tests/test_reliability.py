@@ -513,7 +513,8 @@ def test_sigterm_stops_train_and_sweep_with_one_line_that_says_how_to_go_on(tmp_
     run_dir = tmp_path / "run"
     small = ["--env", "Pong", "--method", "ppo", "--num-envs", "2", "--rollout-steps", "32",
              "--torch-threads", "1", "--no-progress"]  # fmt: skip
-    command = [sys.executable, "-m", "noisy_agents", "train", *small, "--steps", "4096"]
+    # Long enough to stop mid-run (16 updates), short enough that the resume trains little.
+    command = [sys.executable, "-m", "noisy_agents", "train", *small, "--steps", "1024"]
     train_process = subprocess.Popen(
         [*command, "--run-dir", str(run_dir)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
         text=True,
