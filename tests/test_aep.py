@@ -298,7 +298,7 @@ def test_a_method_whose_options_are_not_its_parts_options_is_refused():
 @pytest.mark.parametrize("method", ["sound-regression", "sound-novelty"])
 def test_an_ablation_run_from_before_the_split_loads_and_resumes(method, tmp_path):
     """Until the family was split into parts, every method saved all of AEP's options in its
-    config.json and checkpoints; such a run still loads, to the options it now takes, and
+    config.json and checkpoints; such a run still resolves to the options it now takes, and
     resumes from its checkpoint."""
     config = tiny_config(tmp_path, method=method, steps=128, checkpoint_every=1)
     run = create_run(config.run_dir, config)
@@ -311,8 +311,8 @@ def test_an_ablation_run_from_before_the_split_loads_and_resumes(method, tmp_pat
     torch.save({**state, "config": older}, run.latest_checkpoint)
     (run.checkpoints / "update_000002.pt").unlink()
 
-    loaded = TrainConfig.load(run.config_path)
-    assert loaded.reward_options == saved["reward_options"]
+    loaded = TrainConfig.load(run.config_path)  # as saved; resolving maps it to today's options
+    assert resolve_config(loaded).reward_options == saved["reward_options"]
     with pytest.raises(UserError, match="has no option"):  # a new run asking for them
         check_reward_options(method, older["reward_options"])
     resumed = Trainer(loaded, RunDirectory.open(run.path), resume=True)
