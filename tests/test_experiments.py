@@ -30,6 +30,7 @@ from noisy_agents.experiments.aggregate import (
     whole_run_score,
     whole_run_scores,
 )
+from noisy_agents.experiments.claims import _separation_lines
 from noisy_agents.experiments.plots import plot_runs
 from noisy_agents.experiments.report import write_report
 from noisy_agents.experiments.spec import preset_config, preset_files, reusable_run
@@ -592,7 +593,33 @@ def test_the_papers_claims_are_checked_game_by_game_and_against_the_measured_sou
     rho = scipy.stats.spearmanr([0.5, 0.2, 0.1], wins).statistic
     assert f"| event share | {rho:.2f} [" in sounds
     assert "| event-driven | 1.00 [1.00, 1.00] | 1 | 1.00 [1.00, 1.00] | 1 |" in sounds
+    assert "| Table 1's | 0.50 | 0.25 | 1.00 | 1.00 |" in sounds  # 3 games cannot separate
+    assert "**Neither Table 1's nor the measured categories separate AEP's wins" in sounds
     assert (tmp_path / "paper-sound-statistics.png").stat().st_size > 10_000
+
+
+def test_the_labelling_that_splits_wins_from_losses_is_the_one_that_separates_them():
+    """12 games, AEP winning in the 6 that one labelling calls event-driven and losing in the
+    rest: that labelling separates the wins (permutation p near 2/924, the two perfect splits
+    of 6 and 6); one that mixes wins and losses evenly in its categories does not."""
+    wins = {f"game{i}": 0.9 - 0.01 * i if i < 6 else 0.1 + 0.01 * i for i in range(12)}
+    split = {env: "event-driven" if win > 0.5 else "background" for env, win in wins.items()}
+    mixed = {env: ("action-driven", "background")[i % 2] for i, env in enumerate(wins)}
+    lines = "\n".join(_separation_lines(wins, {"Table 1's": split, "the measured": mixed}))
+    table = {line.split(" | ")[0]: line.split(" | ")[1:] for line in lines.splitlines()
+             if line.startswith("| Table 1's") or line.startswith("| the measured")}  # fmt: skip
+    statistic, effect, p, adjusted = (float(v.strip(" |")) for v in table["| Table 1's"])
+    assert statistic == pytest.approx(8.31, abs=0.01)
+    assert effect == pytest.approx(statistic / 11, abs=0.005)
+    assert p < 0.01 and adjusted < 0.02
+    assert float(table["| the measured"][2]) > 0.5
+    assert "**Only Table 1's categories separate AEP's wins over RND.**" in lines
+    order = next(line for line in lines.splitlines() if line.startswith("- Table 1's"))
+    assert order.startswith("- Table 1's categories, AEP's best first: event-driven 0.8")
+    assert ", background 0.1" in order
+    assert order.endswith(": the paper's order (event-driven, action-driven, background).")
+    equal = _separation_lines(dict.fromkeys(wins, 0.5), {"Table 1's": split})
+    assert equal[0] == "No labelling puts the games in 2 categories with unequal P(aep > rnd)."
 
 
 def test_normalised_scores_do_not_move_when_a_method_leaves_the_table(tmp_path):

@@ -9,8 +9,9 @@
    short where they are background. The section sets each game's P(aep > rnd) beside the
    statistics that ``noisy-agents sounds`` measures on it (when the sweep directory holds that
    analysis in ``sounds/sounds.csv``): event share, action information and sound fraction, with
-   Spearman's rank correlation and a bootstrap interval over games, and groups the games by
-   Table 1's category and by the measured one.
+   Spearman's rank correlation and a bootstrap interval over games, groups the games by
+   Table 1's category and by the measured one, and says which grouping separates AEP's wins
+   (a Kruskal-Wallis permutation test of each, Holm-adjusted over the two).
 
 The report (:mod:`~noisy_agents.experiments.report`) adds this section to any sweep holding at
 least 2 of the paper's games and an ``aep`` arm.
@@ -34,6 +35,7 @@ from noisy_agents.experiments.statistics import (
     REPS,
     SEED,
     Estimate,
+    holm,
     paper_games,
     probability_of_improvement,
 )
@@ -49,6 +51,8 @@ STATISTICS = {
     "action_information": "action information",
     "sound_fraction": "sound fraction",
 }
+#: The paper's second claim: AEP helps most in the first kind of game, least in the last.
+PAPER_ORDER = ("event-driven", "action-driven", "background")
 #: Where a sweep keeps ``noisy-agents sounds``'s analysis of its games.
 SOUNDS = Path("sounds") / "sounds.csv"
 
@@ -228,7 +232,96 @@ def _sound_statistics(
             estimate, count = grouped.get(category, (None, 0))
             cells += [cell(estimate, 2) if estimate else "–", str(count)]
         lines.append(f"| {category} | " + " | ".join(cells) + " |")
-    return [*lines, ""]
+    labellings = {
+        "Table 1's": {env: paper_games()[env][0] for env in envs},
+        "the measured": {env: measured[env]["category"] for env in envs},
+    }
+    return [*lines, "", *_separation_lines(wins, labellings)]
+
+
+def _separation_lines(
+    wins: Mapping[str, float], labellings: Mapping[str, Mapping[str, str]]
+) -> list[str]:
+    """Whether each labelling of the games into sound categories separates their P(aep > rnd):
+    a Kruskal-Wallis test with a permutation p (the labels shuffled over the games) and Holm's
+    correction over the labellings, then one plain sentence on which separates AEP's wins."""
+    tests = {name: _kruskal_wallis(wins, labels) for name, labels in labellings.items()}
+    tests = {name: test for name, test in tests.items() if test is not None}
+    if not tests:
+        return ["No labelling puts the games in 2 categories with unequal P(aep > rnd).", ""]
+    adjusted = dict(zip(tests, holm([p for _, _, p in tests.values()]), strict=True))
+    lines = [
+        "Does a labelling separate AEP's wins? The Kruskal-Wallis H of the games' P(aep > rnd) "
+        "across its categories, its effect size epsilon^2 = H / (games - 1), and H's "
+        f"permutation p (the games' labels shuffled, {REPS:,} times, seed {SEED}), "
+        "Holm-adjusted over the labellings:",
+        "",
+        "| categories | H | epsilon^2 | p | adjusted p |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for name, (statistic, effect, p) in tests.items():
+        lines.append(
+            f"| {name} | {statistic:.2f} | {effect:.2f} | {p_value(p)} | "
+            f"{p_value(adjusted[name])} |"
+        )
+    lines.append("")
+    lines += [_order_line(name, wins, labellings[name]) for name in tests]
+    separating = [name for name in tests if adjusted[name] < ALPHA]
+    if not separating:
+        subject = (
+            f"Neither {' nor '.join(tests)} categories separate"
+            if len(tests) > 1
+            else f"{next(iter(tests)).capitalize()} categories do not separate"
+        )
+        verdict = f"**{subject} AEP's wins over RND** (adjusted p >= {ALPHA})."
+    elif len(separating) == 1:
+        verdict = f"**Only {separating[0]} categories separate AEP's wins over RND.**"
+    else:
+        stronger = max(separating, key=lambda name: tests[name][1])
+        verdict = f"**Both separate AEP's wins over RND; {stronger} categories more strongly.**"
+    return [*lines, "", verdict, ""]
+
+
+def _order_line(name: str, wins: Mapping[str, float], labels: Mapping[str, str]) -> str:
+    """The labelling's categories by their mean P(aep > rnd), AEP's best first, set beside the
+    paper's order (a test that separates the categories does not say in which order)."""
+    groups: dict[str, list[float]] = {}
+    for env, label in labels.items():
+        groups.setdefault(label, []).append(wins[env])
+    means = sorted(((np.mean(v), label) for label, v in groups.items()), reverse=True)
+    order = [label for _, label in means if label in PAPER_ORDER]
+    matches = order == [label for label in PAPER_ORDER if label in order]
+    return (
+        f"- {name.capitalize()} categories, AEP's best first: "
+        + ", ".join(f"{label} {mean:.2f}" for mean, label in means)
+        + f": {'the' if matches else 'not the'} paper's order ({', '.join(PAPER_ORDER)})."
+    )
+
+
+def _kruskal_wallis(
+    wins: Mapping[str, float], labels: Mapping[str, str]
+) -> tuple[float, float, float] | None:
+    """H, epsilon^2 and H's permutation p for the games' ``wins`` grouped by ``labels``; None
+    with fewer than 2 groups or all wins equal (H is undefined). The permutations shuffle the
+    labels against the wins (scipy's pairings), so a category may hold a single game."""
+    envs = list(labels)
+    values = np.array([wins[env] for env in envs])
+    codes = np.unique([labels[env] for env in envs], return_inverse=True)[1]
+    if codes.max() < 1 or values.min() == values.max():
+        return None
+
+    def statistic(wins_: np.ndarray, codes_: np.ndarray) -> float:
+        return scipy.stats.kruskal(*(wins_[codes_ == c] for c in np.unique(codes_))).statistic
+
+    test = scipy.stats.permutation_test(
+        (values, codes),
+        statistic,
+        permutation_type="pairings",
+        n_resamples=REPS,
+        alternative="greater",
+        rng=SEED,
+    )
+    return float(test.statistic), float(test.statistic) / (len(values) - 1), float(test.pvalue)
 
 
 def _by_category(
