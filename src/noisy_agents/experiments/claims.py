@@ -35,6 +35,7 @@ from noisy_agents.experiments.statistics import (
     REPS,
     SEED,
     Estimate,
+    games_by_label,
     holm,
     paper_games,
     probability_of_improvement,
@@ -224,18 +225,17 @@ def _sound_statistics(
         "| games |",
         "|---|---:|---:|---:|---:|",
     ]
-    by_paper = _by_category(games, envs, kind, lambda env: paper_games()[env][0])
-    by_measured = _by_category(games, envs, kind, lambda env: measured[env]["category"])
-    for category in dict.fromkeys([*by_paper, *by_measured]):
-        cells = []
-        for grouped in (by_paper, by_measured):
-            estimate, count = grouped.get(category, (None, 0))
-            cells += [cell(estimate, 2) if estimate else "–", str(count)]
-        lines.append(f"| {category} | " + " | ".join(cells) + " |")
     labellings = {
         "Table 1's": {env: paper_games()[env][0] for env in envs},
         "the measured": {env: measured[env]["category"] for env in envs},
     }
+    grouped = [_by_category(games, kind, labels) for labels in labellings.values()]
+    for category in dict.fromkeys(label for by in grouped for label in by):
+        cells = []
+        for by in grouped:
+            estimate, count = by.get(category, (None, 0))
+            cells += [cell(estimate, 2) if estimate else "–", str(count)]
+        lines.append(f"| {category} | " + " | ".join(cells) + " |")
     return [*lines, "", *_separation_lines(wins, labellings)]
 
 
@@ -285,10 +285,13 @@ def _separation_lines(
 def _order_line(name: str, wins: Mapping[str, float], labels: Mapping[str, str]) -> str:
     """The labelling's categories by their mean P(aep > rnd), AEP's best first, set beside the
     paper's order (a test that separates the categories does not say in which order)."""
-    groups: dict[str, list[float]] = {}
-    for env, label in labels.items():
-        groups.setdefault(label, []).append(wins[env])
-    means = sorted(((np.mean(v), label) for label, v in groups.items()), reverse=True)
+    means = sorted(
+        (
+            (np.mean([wins[env] for env in members]), label)
+            for label, members in games_by_label(labels).items()
+        ),
+        reverse=True,
+    )
     order = [label for _, label in means if label in PAPER_ORDER]
     matches = order == [label for label in PAPER_ORDER if label in order]
     return (
@@ -325,11 +328,9 @@ def _kruskal_wallis(
 
 
 def _by_category(
-    games: Mapping[str, Scores], envs: list[str], kind: str, category: Callable[[str], str]
+    games: Mapping[str, Scores], kind: str, labels: Mapping[str, str]
 ) -> dict[str, tuple[Estimate, int]]:
-    groups: dict[str, list[str]] = {}
-    for env in envs:
-        groups.setdefault(category(env), []).append(env)
+    """Category -> (P(aep > rnd) over its games, how many games) for ``labels``' games."""
     return {
         name: (
             probability_of_improvement(
@@ -338,7 +339,7 @@ def _by_category(
             ),
             len(members),
         )
-        for name, members in groups.items()
+        for name, members in games_by_label(labels).items()
     }
 
 

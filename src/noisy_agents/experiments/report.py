@@ -51,6 +51,7 @@ from noisy_agents.experiments.statistics import (
     REPS,
     SEED,
     Estimate,
+    games_by_label,
     holm,
     human_normalised,
     interquartile_mean,
@@ -512,11 +513,8 @@ def _category_tables(
     """The aggregates and P(aep > X) per sound category of the paper's Table 1, for the
     categories with at least 2 of the sweep's games."""
     table = paper_games()
-    categories: dict[str, list[str]] = {}
-    for env in sweep.games:
-        if env in table:
-            categories.setdefault(table[env][0], []).append(env)
-    categories = {c: envs for c, envs in categories.items() if len(envs) >= 2}
+    labels = {env: table[env][0] for env in sweep.games if env in table}
+    categories = {c: envs for c, envs in games_by_label(labels).items() if len(envs) >= 2}
     if not categories:
         return []
     lines = [f"{heading}# By the paper's sound categories (its supplement's Table 1)", ""]

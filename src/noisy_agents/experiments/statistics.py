@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import csv
 import itertools
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -189,6 +189,14 @@ def paper_games() -> dict[str, tuple[str, bool]]:
     with open(DATA / "paper_table1.csv") as table:
         rows = csv.DictReader(line for line in table if not line.startswith("#"))
         return {row["game"]: (row["category"], row["bold"] == "1") for row in rows}
+
+
+def games_by_label(labels: Mapping[str, str]) -> dict[str, list[str]]:
+    """Label -> its games, in the order of ``labels`` (a game -> its sound category)."""
+    groups: dict[str, list[str]] = {}
+    for env, label in labels.items():
+        groups.setdefault(label, []).append(env)
+    return groups
 
 
 def human_normalised(game: str, scores: np.ndarray) -> np.ndarray | None:
