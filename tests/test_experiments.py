@@ -586,6 +586,11 @@ def test_the_papers_claims_are_checked_game_by_game_and_against_the_measured_sou
     assert (
         "**AEP above RND in 2 of 3 games (Holm-adjusted), beside the paper's 15 of 20**" in claims
     )
+    assert "3 of these 3 games have the seeds for a call against RND at all" in claims
+    assert (
+        "AEP's mean is above RND's in 2 of 3 games (a two-sided sign test over the 2 games "
+        "whose means differ: p = 0.50)" in claims  # Freeway's means are level: 12 and 12
+    )
     assert "No AEP runs yet: Carnival, NameThisGame" in claims
     sounds = section(report, "Does the kind of sound predict the win?")
     wins = [1.0, 1.0, probability_of_improvement(

@@ -20,6 +20,7 @@ least 2 of the paper's games and an ``aep`` arm.
 from __future__ import annotations
 
 import csv
+import math
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
@@ -121,12 +122,52 @@ def claims_section(
         "",
         f"**AEP above RND in {above} of {tested_games} games (Holm-adjusted), beside the paper's "
         f"{PAPER_WINS} of 20** (its Table 1 bolds {sum(b for _, b in table.values())}). AEP above "
-        f"audio-visual in {versus_av[0]} of {versus_av[1]} games.",
+        f"audio-visual in {versus_av[0]} of {versus_av[1]} games. {_callable(games, envs, kind)}",
         "",
+        *_sign_count(games, envs, kind),
     ]
     lines += _against_random(games, envs, kind)
     lines += _sound_statistics(games, envs, kind, sweep_dir, plot, heading)
     return lines
+
+
+def _callable(games: Mapping[str, Scores], envs: list[str], kind: str) -> str:
+    """How many games have the seeds for the per-game test to call AEP against RND at all: an
+    exact permutation p of n against m seeds is never below 1 / C(n + m, n) (2 / C(2n, n) at n
+    a side, where a split and its mirror are equally far apart)."""
+    sizes = [
+        (len(games[env][kind]["aep"]), len(games[env][kind][BASELINE]))
+        for env in envs
+        if BASELINE in games[env][kind]
+    ]
+    can = sum(
+        (2 if n == m else 1) / math.comb(n + m, n) < ALPHA for n, m in sizes if min(n, m) >= 2
+    )
+    return (
+        f"{can} of these {len(sizes)} games have the seeds for a call against RND at all (a "
+        f"game's smallest p, 2 / C(2n, n) at n seeds a side, must be below {ALPHA} before "
+        "Holm's correction: 4 seeds a side or more)."
+    )
+
+
+def _sign_count(games: Mapping[str, Scores], envs: list[str], kind: str) -> list[str]:
+    """Each game one unit, as the paper's count is: in how many games AEP's mean over seeds is
+    above RND's, with a two-sided sign test over the games whose means differ."""
+    differences = [
+        np.mean(games[env][kind]["aep"]) - np.mean(games[env][kind][BASELINE])
+        for env in envs
+        if BASELINE in games[env][kind]
+    ]
+    above, unequal = sum(d > 0 for d in differences), sum(d != 0 for d in differences)
+    if unequal < 2:
+        return []
+    p = scipy.stats.binomtest(above, unequal).pvalue
+    return [
+        f"Each game one unit instead: AEP's mean is above RND's in {above} of "
+        f"{len(differences)} games (a two-sided sign test over the {unequal} games whose means "
+        f"differ: p = {p_value(p)}).",
+        "",
+    ]
 
 
 def _mark(against_baseline: str, bold: bool) -> str:
