@@ -446,9 +446,9 @@ def _events_section(run: RunData, page_dir: Path) -> str:
     sources = (
         "frames of steps that made clips of the class, the spectrogram of its first clip"
         if frames
-        else "the spectrogram of its first clip (no frames: the run predates "
-        "<code>events/frames.npz</code>, and its directory has no "
-        "<code>events/examples.npz</code>, which the committed record leaves out)"
+        else "the spectrogram of its first clip (no frames: the run has neither "
+        "<code>events/frames.npz</code> nor the <code>events/examples.npz</code> it is made "
+        "from, which the committed record leaves out)"
     )
     gallery = (
         "" if frames else _copy_image(run.path / "events" / "gallery.png", page_dir, "gallery")
