@@ -285,13 +285,7 @@ def _sweep_section(
         out.with_name(f"{plot_stem}-sound-statistics.png"),
         heading + "#",
     )
-    panels: Panels = {}
-    lines += _across_games(sweep, heading + "#", panels, out, plot_stem)
-    if panels:
-        plot = plot_intervals(
-            panels, out.with_name(f"{plot_stem}-intervals.png"), method_colours(runs)
-        )
-        lines += [f"![interval estimates: {CONFIDENCE:.0%} bootstrap intervals]({plot.name})", ""]
+    lines += _across_games(sweep, heading + "#", out, plot_stem)
     columns = score_columns(runs)
     groups = group(runs)
     for env, scores in games.items():
@@ -391,18 +385,18 @@ def _above_all(sweep: SweepScores, tests: Tests, env: str, kind: str) -> bool:
     )
 
 
-def _across_games(
-    sweep: SweepScores, heading: str, panels: Panels, out: Path, plot_stem: str
-) -> list[str]:
+def _across_games(sweep: SweepScores, heading: str, out: Path, plot_stem: str) -> list[str]:
     """Over the sweep's games (at least 2): the IQM and mean of human-normalised scores, their
-    performance profiles, the same per sound category of the paper's Table 1, and P(aep > X);
-    their estimates go into ``panels`` for the interval plot."""
+    performance profiles, P(aep > X), the interval plot of these estimates, and then the
+    aggregates per sound category of the paper's Table 1."""
     games = sweep.games
     if len(games) < 2:
         return []
     lines = [f"{heading} Across games", ""]
     normalised, note = _human_normalised(games)
     lines += note
+    panels: Panels = {}
+    by_category: list[str] = []
     if len(normalised) >= 2:
         lines += _aggregate_table(normalised, panels, "")
         profiles = {
@@ -426,9 +420,14 @@ def _across_games(
             f"![performance profiles of human-normalised scores]({plot.name})",
             "",
         ]
-        lines += _category_tables(sweep, normalised, heading)
+        by_category = _category_tables(sweep, normalised, heading)
     lines += _improvement_table(games, panels)
-    return lines
+    if panels:
+        plot = plot_intervals(
+            panels, out.with_name(f"{plot_stem}-intervals.png"), method_colours(sweep.runs)
+        )
+        lines += [f"![interval estimates: {CONFIDENCE:.0%} bootstrap intervals]({plot.name})", ""]
+    return lines + by_category
 
 
 def _human_normalised(
