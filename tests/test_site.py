@@ -6,8 +6,9 @@ resolves; each class also has one player of its clips strung together, long enou
 A page per game shows every arm's curves as the report draws them, the report's tables of the
 game and its AEP run's classes, playing the run page's own copies of the clips.
 A run directory as a fresh checkout has it (no ``events/examples.npz``) still shows its classes'
-frames, and the sound sources of its classes where its summary has them. Screenshots of every
-page go to the tests' temp dir. Also: TensorBoard's audio tab."""
+frames, and the sound sources of its classes where its summary has them; one that lost both
+frames files gets them back from a replay of its training checked against its clips.
+Screenshots of every page go to the tests' temp dir. Also: TensorBoard's audio tab."""
 
 from __future__ import annotations
 
@@ -15,6 +16,8 @@ import json
 import math
 import re
 import shutil
+import subprocess
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import unquote, urlparse
@@ -35,6 +38,7 @@ from noisy_agents.experiments.sounds import analyse, profile_sounds, record_soun
 from noisy_agents.runs import DONE_MARKER
 
 CHROMIUM = shutil.which("chromium")
+REPLAY = Path(__file__).parents[1] / "experiments" / "replay_heard_frames.py"
 #: Episodes of 30 steps, so that tiny runs have scores in the tables.
 SHORT_EPISODES = {"max_episode_steps": 30}
 SOUND_STEPS = 256
@@ -429,6 +433,37 @@ def test_a_fresh_checkouts_run_page_shows_each_class_frames(checkout, checkout_p
         assert width == strip.shape[1]
         # Within a grey level: matplotlib's gray colormap rounds some levels down.
         assert np.abs(np.round(imread(png)[..., 0] * 255) - strip).max() <= 1
+
+
+def test_a_run_that_lost_its_examples_gets_its_frames_back_from_a_checked_replay(record, tmp_path):
+    """``experiments/replay_heard_frames.py`` trains the run's config again and writes the
+    run's own ``frames.npz`` back, but only where every clip of the replay is the run's, byte for
+    byte: with one clip changed, it writes nothing."""
+    original = record / "tiny" / "Frostbite" / "aep" / "seed0"
+    run = shutil.copytree(original, tmp_path / "run")
+    for lost in ("examples.npz", "frames.npz"):
+        (run / "events" / lost).unlink()
+    changed = shutil.copytree(run, tmp_path / "changed")
+    clip = sorted((changed / "events" / "clips").glob("*.wav"))[0]
+    pcm = bytearray(clip.read_bytes())
+    pcm[-1] ^= 1
+    clip.write_bytes(bytes(pcm))
+    done = subprocess.run(
+        [sys.executable, str(REPLAY), str(run), str(changed), "--python", sys.executable],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    restored, refused = done.stdout.splitlines()
+    assert restored.endswith("clips replayed byte for byte; events/frames.npz written")
+    assert refused.endswith("nothing written") and "(1 of " in refused
+    with (
+        np.load(original / "events" / "frames.npz") as kept,
+        np.load(run / "events" / "frames.npz") as replayed,
+    ):
+        assert np.array_equal(kept["events"], replayed["events"])
+        assert np.array_equal(kept["frames"], replayed["frames"])
+    assert not (changed / "events" / "frames.npz").exists()
 
 
 def test_the_sound_source_tables_show_the_summarys_shares(checkout, checkout_page):
