@@ -39,6 +39,8 @@ def replay(run: Path, into: Path) -> None:
     from noisy_agents.config import TrainConfig
     from noisy_agents.runs import RunDirectory
 
+    # A shell's background job starts with SIGINT ignored, and the replay stops at a SIGINT.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     values = json.loads((run / "config.json").read_text())
     # Saving artefacts and skipping TensorBoard audio change no random draw of the training.
     values.update(run_dir=str(into), checkpoint_every=1, tb_audio=False, progress=False)
