@@ -43,7 +43,9 @@ def replay(run: Path, into: Path) -> None:
     signal.signal(signal.SIGINT, signal.default_int_handler)
     values = json.loads((run / "config.json").read_text())
     # Saving artefacts and skipping TensorBoard audio change no random draw of the training.
-    values.update(run_dir=str(into), checkpoint_every=1, tb_audio=False, progress=False)
+    values.update(run_dir=str(into), checkpoint_every=1, progress=False)
+    if "tb_audio" in values:  # older commits log no audio
+        values["tb_audio"] = False
     config = TrainConfig.from_dict(values)
     with contextlib.suppress(KeyboardInterrupt):
         Trainer(config, RunDirectory.create(into, config)).train()
@@ -62,10 +64,9 @@ def snapshot(events: Path, heard: Path) -> bool:
     return True
 
 
-def replay_until_heard(run: Path, python: Path, heard: Path, scratch: Path) -> bool:
+def replay_until_heard(run: Path, python: Path, heard: Path, scratch: Path) -> str | None:
     """Replay ``run`` with ``python`` into ``scratch`` until its artefacts hold a clip under
-    every name of ``run``'s clips (or the replay ends), and copy them to ``heard``; whether it
-    got them."""
+    every name of ``run``'s clips, and copy them to ``heard``; ``None``, or why it could not."""
     wanted = {path.name for path in (run / "events" / "clips").glob("*.wav")}
     events = scratch / "events"
     child = subprocess.Popen([str(python), __file__, "--replay-into", str(scratch), str(run)])
@@ -77,12 +78,14 @@ def replay_until_heard(run: Path, python: Path, heard: Path, scratch: Path) -> b
             saved = examples.stat().st_mtime
             names = {path.name for path in (events / "clips").glob("*.wav")}
             # A class's first clips never change once kept: this save has the run's clips.
-            if (wanted <= names or ended) and snapshot(events, heard):
+            if wanted <= names and snapshot(events, heard):
                 child.send_signal(signal.SIGINT)
                 child.wait()
-                return wanted <= names
+                return None
         if ended:
-            return False
+            if child.returncode:
+                return f"the replay failed (exit status {child.returncode}, its error above)"
+            return "the replay ended without every clip of the run"
         time.sleep(POLL)
 
 
@@ -105,8 +108,9 @@ def restore(run: Path, python: Path) -> str:
     clips = run / "events" / "clips"
     with tempfile.TemporaryDirectory() as scratch:
         heard = Path(scratch) / "heard"
-        if not replay_until_heard(run, python, heard, Path(scratch) / "replay"):
-            return f"{run}: the replay ended without every clip of the run; nothing written"
+        failure = replay_until_heard(run, python, heard, Path(scratch) / "replay")
+        if failure:
+            return f"{run}: {failure}; nothing written"
         # A replay that is the run keeps no clip the run lacks: the run's clips are of its last
         # save, and a class's first clips never change once kept.
         mine, theirs = sorted(clips.glob("*.wav")), sorted((heard / "clips").glob("*.wav"))
