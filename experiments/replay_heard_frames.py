@@ -9,7 +9,7 @@ Determinism), so this trains each run's config again into a scratch directory, a
 ``provenance.json`` names (with the record's worktree and venv for that commit, made if
 missing), saving its artefacts after every update, until it has an example clip under every name
 in the run's ``events/clips/``. Only if each of those clips is the run's own, byte for byte, does
-it write the run's ``events/frames.npz`` from the replay's examples; otherwise it says which
+it write the run's ``events/frames.npz`` from the replay's examples; otherwise it says how many
 differ and writes nothing (on another CPU kind a replay drifts like a new seed).
 """
 
@@ -151,6 +151,8 @@ def main() -> None:
         if (run / "events" / "frames.npz").exists():
             print(f"{run}: has events/frames.npz already")
             continue
+        if args.python is None and not (run / "provenance.json").is_file():
+            sys.exit(f"error: {run} has no provenance.json to name its commit: pass --python")
         print(restore(run, args.python or python_of(run)), flush=True)
 
 
