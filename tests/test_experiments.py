@@ -527,10 +527,31 @@ def test_report_statistics_random_rows_provenance_and_billiard_contacts(tmp_path
     assert "Scored on collisions per episode: these runs predate contacts" in old_billiard
     assert "| method | best [95% t-CI] | best [95% bootstrap] | best std | whole run [95% " in old
     assert "| aep | 21.0 [8.3, 33.7] | [20.0, 22.0] | 1.4 |" in old_billiard
+    # Scored by the best episode: every seed's best, and AEP's as a multiple of the others'.
+    assert "Each seed's best episode, in seed order: aep 20.0, 22.0; rnd 10.0, 12.0. Mean " \
+           "best: aep 21.0, rnd 11.0 (aep/rnd 1.91x)." in old_billiard  # fmt: skip
+    assert "best episode, in seed order: aep 3.00, 4.00; icm 1.00, 2.00. Mean best: aep 3.50, " \
+           "icm 1.50 (aep/icm 2.33x)." in section(old, "Pong")  # fmt: skip
+    assert "Each seed's best episode" not in hand
     assert "Contacts per episode" not in old
 
     again = write_report(root, tmp_path / "again" / "results.md").read_text()
     assert again == report  # the bootstrap is seeded: the same report, byte for byte
+
+
+def test_a_hard_exploration_pilot_shows_zero_against_non_zero_seed_by_seed(tmp_path):
+    """Scored by the best episode, 3 seeds a side: no test calls Venture, but the page lists
+    each seed's best, and gives no ratio to an arm whose best is 0 on every seed."""
+    root = tmp_path / "pilot"
+    for seed, (aep, ppo) in enumerate(((100.0, 0.0), (0.0, 0.0), (200.0, 0.0))):
+        for method, best in (("aep", aep), ("ppo", ppo)):
+            episodes = [(50, 0.0), (100, best)]
+            handwritten_run(root, "Venture", method, seed, [(100, best, 1.0)], episodes)
+    (root / "sweep.json").write_text(json.dumps({"name": "pilot", "metric": "max"}))
+    venture = section(write_report(root, tmp_path / "pilot.md").read_text(), "Venture")
+    assert "| ppo | 0.83 [0.50, 1.00] | 0.40 | 0.40 | not separated |" in venture
+    assert "Each seed's best episode, in seed order: aep 100.0, 0.0, 200.0; ppo 0.0, 0.0, 0.0. " \
+           "Mean best: aep 100.0, ppo 0.0 (no ratio: ppo's is not above 0)." in venture  # fmt: skip
 
 
 def test_a_gap_at_five_seeds_is_called_only_in_a_small_family(tmp_path):

@@ -618,11 +618,40 @@ def _game_section(
             f"| {minutes:.0f} min |"
         )
     lines.append("")
+    if sweep.metric == "max":
+        lines += _best_per_seed(scores[primary], digits)
     if OURS in scores[primary]:
         lines += _comparison_table(sweep, tests, env)
     lines += _counters_table(env, column, groups, sweep.metric, primary)
     lines += _event_sources_tables(env, groups)
     return lines
+
+
+def _best_per_seed(best: Mapping[str, np.ndarray], digits: int) -> list[str]:
+    """Every seed's best episode, and each arm's mean best with AEP's as a multiple of it (the
+    paper's measure in its hard-exploration games): at 3 seeds no test can call a game, but a
+    gross effect (0 against non-zero on every seed) shows here."""
+    seeds = "; ".join(
+        f"{method} " + ", ".join(number(value, digits) for value in values)
+        for method, values in best.items()
+    )
+    lines = [f"Each seed's best episode, in seed order: {seeds}."]
+    if OURS in best and len(_scored(best[OURS])):
+        ours = float(np.mean(_scored(best[OURS])))
+        means = [f"{OURS} {number(ours, digits)}"]
+        for method, values in best.items():
+            if method == OURS or not len(_scored(values)):
+                continue
+            theirs = float(np.mean(_scored(values)))
+            ratio = (
+                f"{OURS}/{method} {ours / theirs:.2f}x"
+                if theirs > 0
+                else f"no ratio: {method}'s is not above 0"
+            )
+            means.append(f"{method} {number(theirs, digits)} ({ratio})")
+        if len(means) > 1:
+            lines[0] += f" Mean best: {', '.join(means)}."
+    return [*lines, ""]
 
 
 def _comparison_table(sweep: SweepScores, tests: Tests, env: str) -> list[str]:
