@@ -494,8 +494,15 @@ def test_the_sound_source_tables_show_the_summarys_shares(checkout, checkout_pag
         )
     ]
     assert "can sum above 100%" in caption
-    rows, _ = tables[tuple(SHOWN_SOURCES)]
-    assert rows == [shares(two["reward_share_by_source"])]
+    rows, caption = tables[("phase 2's reward", *SHOWN_SOURCES)]
+    steps, step_share = np.array(two["steps"]), np.array(two["share"])
+    steps_with = (steps[:, None] * step_share).sum(axis=0) / steps.sum()
+    per_step = np.array(two["reward_share_by_source"]) / steps_with
+    assert rows == [
+        ["share", *shares(two["reward_share_by_source"])],
+        ["per step", *(f"{value:.2f}x" for value in per_step)],
+    ]
+    assert "earns more than the average step" in caption
 
 
 def test_a_malformed_sound_sources_entry_is_a_one_line_error(checkout, tmp_path, capsys):

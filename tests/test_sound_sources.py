@@ -15,6 +15,7 @@ from rollouts import TINY_AEP, TinyHearingEnv, tiny_config, train
 from noisy_agents.envs import make, make_single_env
 from noisy_agents.envs.physics import ObjectVisitor
 from noisy_agents.experiments.report import COUNTER_NAMES, write_report
+from noisy_agents.experiments.sound_sources import SoundSources
 from noisy_agents.intrinsic.recorder import TransitionRecorder, concatenate
 from noisy_agents.rewards import EnvSpec, Transitions, make_reward
 from noisy_agents.rewards.aep.clusters import OnlineSoundClusters
@@ -204,5 +205,35 @@ def test_a_billiard_run_writes_the_sources_of_its_classes(tmp_path) -> None:
     )
     rows = list(itertools.takewhile(lambda line: line.startswith("|"), lines[start + 2 :]))
     assert len(rows) == summary["n_events"]
+    per_run = next(line for line in lines if line.startswith("| Billiard/aep/seed0 | "))
+    cells = per_run.strip("|").split("|")[2:-1]
+    assert len(cells) == kinds and all(len(cell.split(" / ")) == 3 for cell in cells)
     first = rows[0].strip("|").split("|")
     assert int(first[1]) == sources["phase_one"]["clips"][0] and len(first) == kinds + 3
+
+
+def test_a_kinds_reward_per_step_is_its_share_of_the_reward_over_its_share_of_the_steps(
+    tmp_path,
+) -> None:
+    # 4 phase-2 steps: class 0's 3 (one with an agent-object hit, two silent), class 1's 1
+    # (silent); no step hit a cushion. The hit earned half the reward: twice the mean step's.
+    entry = {
+        "names": ["agent_object_contacts", "agent_cushion_contacts", NO_SOURCE],
+        "phase_one": {"clips": [5, 2], "share": [[0.2, 0.0, 0.8], [0.0, 0.5, 0.5]]},
+        "phase_two": {
+            "steps": [3, 1],
+            "share": [[1 / 3, 0.0, 2 / 3], [0.0, 0.0, 1.0]],
+            "reward_share": [0.75, 0.25],
+            "reward_share_by_source": [0.5, 0.0, 0.5],
+        },
+    }
+    summary = tmp_path / "summary.json"
+    summary.write_text(json.dumps({"sound_sources": entry}))
+    sources = SoundSources.read(summary)
+    assert sources is not None and sources.names == ("agent-object", "agent-cushion", "none")
+    per_step = sources.reward_per_step()
+    assert per_step[0] == pytest.approx(2.0) and per_step[2] == pytest.approx(2 / 3)
+    assert np.isnan(per_step[1])
+    del entry["phase_two"]
+    summary.write_text(json.dumps({"sound_sources": entry}))
+    assert SoundSources.read(summary).reward_per_step() is None

@@ -8,7 +8,6 @@ learning curves and interval plots. The statistics are
 
 from __future__ import annotations
 
-import json
 from collections import Counter
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -43,6 +42,7 @@ from noisy_agents.experiments.plots import (
     plot_loaded_runs,
     plot_profiles,
 )
+from noisy_agents.experiments.sound_sources import SoundSources
 from noisy_agents.experiments.spec import SWEEP_FILE, reused_runs, saved_info
 from noisy_agents.experiments.statistics import (
     ALPHA,
@@ -728,36 +728,44 @@ def _counters_table(
 
 def _event_sources_tables(env: str, groups: Mapping[tuple[str, str], list[RunData]]) -> list[str]:
     """What the event classes of the game's AEP runs hear, where the env says what made each
-    sound (Billiard's contacts, ``events/summary.json``'s ``sound_sources``): per run, the
-    classes each kind makes most of and the share of phase 2's reward earned on each kind; then
-    every class of every run."""
+    sound (Billiard's contacts, :class:`SoundSources`): per run, the classes each kind makes most
+    of and phase 2's reward earned on each kind, as a share and per step; then every class of
+    every run."""
     heard = [
         (run, sources)
         for (game, _), runs in sorted(groups.items())
         if game == env
         for run in sorted(runs, key=lambda r: r.config.seed)
-        if (sources := _sound_sources(run)) is not None
+        if (sources := SoundSources.read(run.path / "events" / "summary.json")) is not None
     ]
     if not heard:
         return []
-    kinds = [COUNTER_NAMES.get(name, name) for name in heard[0][1]["names"]]
+    kinds = heard[0][1].names
     lines = [
         "What the event classes hear: per run, the number of classes of which one kind of contact "
-        "makes at least half the phase-1 clips (mixed: none does), and the share of phase 2's "
+        "makes at least half the phase-1 clips (mixed: none does), the share of phase 2's "
         "intrinsic reward earned on steps with each kind (none: a step without a contact, whose "
-        "sound is earlier hits' ringing or silence; a step with two kinds counts in both):",
+        "sound is earlier hits' ringing or silence; a step with two kinds counts in both), and "
+        "per step: the mean reward of a phase-2 step with that kind over the mean reward of all "
+        "phase-2 steps (above 1x: the kind earns more than the average step):",
         "",
         "| run | classes | "
-        + " | ".join(f"{kind}: classes / reward" for kind in kinds)
+        + " | ".join(f"{kind}: classes / reward / per step" for kind in kinds)
         + " | mixed |",
         "|---|---:|" + "---:|" * (len(kinds) + 1),
     ]
     for run, sources in heard:
-        share = np.array(sources["phase_one"]["share"])
-        clips = np.array(sources["phase_one"]["clips"])
+        share, clips = sources.clip_share, sources.clips
         mostly = np.where(share.max(axis=1) >= 0.5, share.argmax(axis=1), len(kinds))[clips > 0]
-        reward = sources.get("phase_two", {}).get("reward_share_by_source", [np.nan] * len(kinds))
-        cells = [f"{np.sum(mostly == k)} / {reward[k]:.2f}" for k in range(len(kinds))]
+        unknown = np.full(len(kinds), np.nan)
+        reward = unknown if sources.reward_by_source is None else sources.reward_by_source
+        per_step = sources.reward_per_step()
+        per_step = unknown if per_step is None else per_step
+        cells = [
+            f"{np.sum(mostly == k)} / {number(reward[k], 2)} / "
+            + (f"{per_step[k]:.2f}x" if np.isfinite(per_step[k]) else "–")
+            for k in range(len(kinds))
+        ]
         lines.append(
             f"| {run.name} | {len(clips)} | "
             + " | ".join(cells)
@@ -770,33 +778,19 @@ def _event_sources_tables(env: str, groups: Mapping[tuple[str, str], list[RunDat
         "",
     ]
     for run, sources in heard:
-        reward_share = sources.get("phase_two", {}).get("reward_share", [])
         lines += [
             f"| {run.name}: class | clips | " + " | ".join(kinds) + " | reward |",
             "|---|---:|" + "---:|" * (len(kinds) + 1),
         ]
-        for event, (clips, share) in enumerate(
-            zip(sources["phase_one"]["clips"], sources["phase_one"]["share"], strict=True)
-        ):
-            reward = f"{reward_share[event]:.2f}" if reward_share else "–"
+        for event, (clips, share) in enumerate(zip(sources.clips, sources.clip_share, strict=True)):
+            reward = "–" if sources.reward_share is None else f"{sources.reward_share[event]:.2f}"
             lines.append(
-                f"| {event} | {clips} | " + " | ".join(f"{s:.2f}" for s in share) + f" | {reward} |"
+                f"| {event} | {clips:.0f} | "
+                + " | ".join(f"{s:.2f}" for s in share)
+                + f" | {reward} |"
             )
         lines.append("")
     return lines
-
-
-def _sound_sources(run: RunData) -> dict[str, Any] | None:
-    """The run's ``events/summary.json`` ``sound_sources``, if it has them."""
-    path = run.path / "events" / "summary.json"
-    if not path.is_file():
-        return None
-    try:
-        return json.loads(path.read_text()).get("sound_sources")
-    except ValueError as error:
-        raise UserError(
-            f"{path} is not valid JSON ({error}): restore it with git, or delete it"
-        ) from None
 
 
 def _provenance(runs: Iterable[RunData]) -> str:

@@ -66,6 +66,7 @@ from noisy_agents.experiments.plots import (
     plot_loaded_runs,
 )
 from noisy_agents.experiments.report import write_report
+from noisy_agents.experiments.sound_sources import SoundSources
 from noisy_agents.experiments.spec import SWEEP_FILE, reused_runs, saved_info
 from noisy_agents.runs import is_finished
 
@@ -504,69 +505,6 @@ def _example_frames(directory: Path) -> dict[int, np.ndarray]:
     return {int(e): frames[events == e] for e in np.unique(events)}
 
 
-@dataclass(frozen=True)
-class SoundSources:
-    """What made the sounds of a run's event classes, where the env says (Billiard's contacts,
-    by kind): the ``sound_sources`` entry of its ``events/summary.json``.
-
-    A class's shares are the fractions of its steps that had each source ("none": no source, so
-    the clip holds earlier impacts' tails or silence); a step can have several sources, so a
-    class's shares can sum above 1. The phase-2 fields are ``None`` where the run never reached
-    phase 2.
-    """
-
-    names: tuple[str, ...]  #: each source as shown: ``agent-object``, ..., ``none``
-    clips: np.ndarray  #: ``(K,)`` phase 1's clips (those K-means ran on) of each class
-    clip_share: np.ndarray  #: ``(K, S)`` the share of a class's phase-1 clips with each source
-    steps: np.ndarray | None  #: ``(K,)`` phase 2's steps of each (observed) class
-    step_share: np.ndarray | None  #: ``(K, S)`` as ``clip_share``, over phase 2's steps
-    reward_share: np.ndarray | None  #: ``(K,)`` phase 2's intrinsic reward earned on each class
-    reward_by_source: np.ndarray | None  #: ``(S,)`` ... earned on steps with each source
-
-    @classmethod
-    def read(cls, summary: Path) -> SoundSources | None:
-        """The entry of the ``summary`` file; ``None`` where it or the entry is missing."""
-        if not summary.is_file():
-            return None
-        try:
-            entry = json.loads(summary.read_text()).get("sound_sources")
-            if entry is None:
-                return None
-            names = tuple(
-                str(name).removesuffix("_contacts").replace("_", "-") for name in entry["names"]
-            )
-            one, two = entry["phase_one"], entry.get("phase_two")
-            classes = (len(one["clips"]),)
-            grid = (*classes, len(names))
-            phase_two = (None,) * 4
-            if two is not None:
-                phase_two = (
-                    _shaped(two, "steps", classes, "phase_two"),
-                    _shaped(two, "share", grid, "phase_two"),
-                    _shaped(two, "reward_share", classes, "phase_two"),
-                    _shaped(two, "reward_share_by_source", (len(names),), "phase_two"),
-                )
-            return cls(
-                names,
-                _shaped(one, "clips", classes, "phase_one"),
-                _shaped(one, "share", grid, "phase_one"),
-                *phase_two,
-            )
-        except KeyError as error:
-            raise UserError(f"{summary}: its sound_sources entry has no {error}") from None
-        except (TypeError, ValueError, AttributeError) as error:
-            raise UserError(f"{summary}: a malformed sound_sources entry ({error})") from None
-
-
-def _shaped(entry: Mapping[str, Any], key: str, shape: tuple[int, ...], phase: str) -> np.ndarray:
-    """``entry[key]`` as a float array of ``shape``; a ``ValueError`` that names it otherwise."""
-    array = np.asarray(entry[key], dtype=float)
-    if array.shape != shape:
-        sizes = " x ".join(map(str, array.shape)) or "a number"
-        raise ValueError(f"{phase}.{key} is {sizes}, not {' x '.join(map(str, shape))}")
-    return array
-
-
 def _sound_sources_section(sources: SoundSources | None) -> str:
     """Tables of what made each event class's sounds (:class:`SoundSources`): per class, its
     phase-1 clips and their sources; over phase 2, its steps, their sources and its share of
@@ -595,6 +533,7 @@ def _sound_sources_section(sources: SoundSources | None) -> str:
     if sources.steps is None:
         return "".join([*body, "<p>The run never reached phase 2.</p>\n"])
     rows = zip(sources.steps, sources.step_share, sources.reward_share, strict=True)
+    ratios = sources.reward_per_step()
     body += [
         _table(
             ("class", "steps", *names, "share of the reward"),
@@ -612,10 +551,18 @@ def _sound_sources_section(sources: SoundSources | None) -> str:
             f"before normalisation) earned on them. {several}",
         ),
         _table(
-            names,
-            [[_number(v, ".1%") for v in sources.reward_by_source]],
+            ("phase 2's reward", *names),
+            [
+                ["share", *(_number(v, ".1%") for v in sources.reward_by_source)],
+                [
+                    "per step",
+                    *(_number(v, ".2f") + ("x" if math.isfinite(v) else "") for v in ratios),
+                ],
+            ],
             "The share of phase 2's intrinsic reward earned on steps with each sound source "
-            "(a step with several counts for each).",
+            "(a step with several counts for each), and per step: the mean reward of a step "
+            "with the source over that of all phase-2 steps (above 1x: the source earns more "
+            "than the average step).",
         ),
     ]
     return "".join(body)
