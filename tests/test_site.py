@@ -520,6 +520,21 @@ def test_a_malformed_sound_sources_entry_is_a_one_line_error(checkout, tmp_path,
     assert not (tmp_path / "site").exists()
 
 
+def test_a_summary_that_is_not_json_is_a_one_line_error_that_says_what_to_do(
+    checkout, tmp_path, capsys
+):
+    root = tmp_path / "checkout"
+    shutil.copytree(checkout, root)
+    path = root / "tiny" / "Frostbite" / "aep" / "seed0" / "events" / "summary.json"
+    path.write_text(path.read_text()[:40])  # cut off mid-write
+    for report in (["--out", str(tmp_path / "report.md")], ["--html", str(tmp_path / "site")]):
+        assert main(["report", str(root), *report]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith(f"error: {path} is not valid JSON (")
+        assert err[0].endswith("restore it with git, or delete it")
+    assert not (tmp_path / "report.md").exists() and not (tmp_path / "site").exists()
+
+
 def markdown_tables(text: str) -> list[list[list[str]]]:
     """The cells of every table of a markdown report, bold marks dropped."""
     tables: list[list[list[str]]] = []

@@ -39,7 +39,13 @@ class SoundSources:
         if not summary.is_file():
             return None
         try:
-            entry = json.loads(summary.read_text()).get("sound_sources")
+            contents = json.loads(summary.read_text())
+        except json.JSONDecodeError as error:
+            raise UserError(
+                f"{summary} is not valid JSON ({error}): restore it with git, or delete it"
+            ) from None
+        try:
+            entry = contents.get("sound_sources")
             if entry is None:
                 return None
             names = tuple(
