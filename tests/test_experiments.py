@@ -14,12 +14,14 @@ import numpy as np
 import pytest
 import scipy.stats
 import yaml
+from matplotlib.figure import Figure
 
 from noisy_agents.agent.sinks import TrainingLog
 from noisy_agents.config import TrainConfig
 from noisy_agents.errors import UserError
 from noisy_agents.experiments import list_presets, load_sweep
 from noisy_agents.experiments.aggregate import (
+    Curve,
     curves,
     final_score,
     final_scores,
@@ -31,7 +33,7 @@ from noisy_agents.experiments.aggregate import (
     whole_run_scores,
 )
 from noisy_agents.experiments.claims import _separation_lines
-from noisy_agents.experiments.plots import plot_runs
+from noisy_agents.experiments.plots import _draw, plot_runs
 from noisy_agents.experiments.report import write_report
 from noisy_agents.experiments.spec import preset_config, preset_files, reusable_run
 from noisy_agents.experiments.statistics import probability_of_improvement, published_scores
@@ -656,6 +658,21 @@ def test_normalised_scores_do_not_move_when_a_method_leaves_the_table(tmp_path):
     after = section(write_report(root / "hand", tmp_path / "b.md").read_text(), "Across games")
     rows = [line for line in before.splitlines() if line.startswith(("| aep | 0", "| random | 0"))]
     assert len(rows) == 2 and all(row in after for row in rows)
+
+
+def test_the_band_of_a_contact_count_stops_at_zero_and_a_returns_band_does_not():
+    curve = Curve(
+        steps=np.array([0.0, 100.0]),
+        mean=np.array([0.5, 3.0]),
+        std=np.array([1.0, 1.0]),
+        count=np.array([2, 2]),
+    )
+    lowest = {}
+    for kind in ("agent-object", "return"):
+        ax = Figure().subplots()
+        assert _draw(ax, curve, kind, "C0") == 1
+        lowest[kind] = min(path.vertices[:, 1].min() for path in ax.collections[0].get_paths())
+    assert lowest == {"agent-object": 0.0, "return": -0.5}
 
 
 def test_plots_of_handwritten_runs(tmp_path):

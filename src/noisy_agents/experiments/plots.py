@@ -97,7 +97,7 @@ def plot_loaded_runs(
         drawn = 0
         for method, method_runs in members.items():  # seeds of one method in one game
             curve = mean_curve([run_series(run, panel_kind) for run in method_runs])
-            drawn += _draw(ax, curve, colours[method])
+            drawn += _draw(ax, curve, panel_kind, colours[method])
         if not drawn:
             ax.text(0.5, 0.5, "no data yet", ha="center", va="center", transform=ax.transAxes)
         _label_curve_panel(ax, env, panel_kind)
@@ -153,9 +153,8 @@ def plot_counter_curves(
         for ax, kind in zip(row, kinds, strict=False):
             for method, colour in colours.items():
                 if (env, method) in groups:
-                    _draw(
-                        ax, mean_curve([run_series(r, kind) for r in groups[(env, method)]]), colour
-                    )
+                    curve = mean_curve([run_series(r, kind) for r in groups[(env, method)]])
+                    _draw(ax, curve, kind, colour)
             _label_curve_panel(ax, f"{env}: {kind}", kind)
         for ax in row[len(kinds) :]:
             ax.set_visible(False)
@@ -240,13 +239,15 @@ def plot_profiles(
     return out
 
 
-def _draw(ax: Axes, curve: Curve, colour: str) -> int:
-    """Mean line and ±std band (none where a point has one seed); 0 if the curve has no
-    points."""
+def _draw(ax: Axes, curve: Curve, kind: str, colour: str) -> int:
+    """Mean line and ±std band (none where a point has one seed) of a curve of ``kind``; the
+    band of a contact count stops at 0, which a count near 0 would otherwise cross. 0 if the
+    curve has no points."""
     if not len(curve.steps):
         return 0
     ax.plot(curve.steps, curve.mean, color=colour, linewidth=1.5)
-    ax.fill_between(
-        curve.steps, curve.mean - curve.std, curve.mean + curve.std, color=colour, alpha=0.2
-    )
+    low = curve.mean - curve.std
+    if kind in EPISODE_CURVES:
+        low = np.maximum(low, 0.0)
+    ax.fill_between(curve.steps, low, curve.mean + curve.std, color=colour, alpha=0.2)
     return 1
